@@ -8,6 +8,7 @@ released deadman or a closed page stops a replay).
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -159,7 +160,8 @@ def test_fr3_sim_teaches_a_context_with_the_plan_confirmed_and_the_deadman_held(
         assert s.iterations(demo.id)[0].updated
 
 
-def test_stop_ends_a_replay_latches_until_recover_and_cancels_a_waiting_plan(console):
+def test_stop_ends_a_replay_latches_until_recover_and_cancels_a_waiting_plan(console, caplog):
+    caplog.set_level(logging.WARNING, logger="incremp.web.manager")
     page = Page(console)
     target = start_of(page) + [0.0, 0.05, 0.0]
     page.hold()
@@ -193,6 +195,11 @@ def test_stop_ends_a_replay_latches_until_recover_and_cancels_a_waiting_plan(con
     assert isinstance(err, MotionStopped) and err.limit == "stop signal"
     assert 20 <= err.step < 100  # stopped mid-replay (100 steps of 10 ms)
     page.close()
+    # a cancel, a refusal and a stop are expected ends: one line each, no traceback
+    ends = [r for r in caplog.records if r.name == "incremp.web.manager"]
+    assert len(ends) == 3
+    assert all(" ended: " in r.getMessage() and "stop" in r.getMessage().lower() for r in ends)
+    assert all(r.levelno == logging.WARNING and r.exc_info is None for r in ends)
 
 
 @pytest.mark.parametrize("how", ["release", "disconnect"])

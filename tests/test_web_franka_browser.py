@@ -58,6 +58,7 @@ def test_holding_and_releasing_the_deadman_key_stops_a_replay_on_fr3_sim(page, t
         wait_status(page, "s.waiting_for === 'confirm'")
         assert page.get_by_test_id("plan").is_visible()
         assert "nothing moves until you" in page.get_by_test_id("plan").inner_text()
+        assert "press Move" in page.get_by_test_id("status").inner_text()  # not "idle"
         page.get_by_test_id("confirm").click()  # Space is not held: refused
         page.wait_for_function("document.querySelector('[data-testid=error]').textContent"
                                ".includes('hold the deadman')")
@@ -81,6 +82,13 @@ def test_holding_and_releasing_the_deadman_key_stops_a_replay_on_fr3_sim(page, t
         screenshot(page, tmp_path, "fr3-sim-deadman-released.png")
         banner = page.get_by_test_id("robot-banner")
         assert banner.is_visible() and "released" in banner.inner_text()
+        # a new page (the old one's close trips the deadman again): the deadman's own trip is
+        # lowered by the next press, so the new page does not repeat it as a standing stop
+        page.reload()
+        wait_status(page, "s.waiting_for === 'context'")
+        page.wait_for_function("document.querySelector('[data-testid=deadman-state]')"
+                               ".dataset.held === 'false'")
+        assert held.inner_text() == "deadman released: the robot does not move"
     finally:
         server.stop()
         scene.close()

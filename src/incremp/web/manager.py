@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from incremp.core.model import ContextualModel
-from incremp.errors import IncrempError, MotionStopped, StoreError
+from incremp.errors import IncrempError, MotionStopped, RobotError, SafetyError, StoreError
 from incremp.teaching.protocols import CommandProfile, Execution, Observation, Teacher, Trajectory
 from incremp.teaching.refinement import Iteration
 from incremp.teaching.session import ResumePoint, TeachingSession
@@ -503,7 +503,11 @@ class TeachingManager:
             self._reload()
             return
         except Exception as exc:
-            log.exception("teaching context %s failed", context)
+            if isinstance(exc, (SafetyError, RobotError)):
+                # A stop, a deadman release, a limit or a robot fault: an expected end, not a bug.
+                log.warning("teaching context %s ended: %s: %s", context, type(exc).__name__, exc)
+            else:
+                log.exception("teaching context %s failed", context)
             self._end_context(f"teaching this context stopped: {type(exc).__name__}: {exc} "
                               "(its iterations so far are in the store; choose a context to go on)")
             return

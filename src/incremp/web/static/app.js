@@ -125,6 +125,7 @@
     if (state.role === "viewer") {
       const doing = s.phase !== "idle" ? s.phase
         : s.waiting_for === "decision" ? "waiting for the teacher to run or accept"
+        : s.waiting_for === "confirm" ? "waiting for the teacher to confirm the plan"
         : "waiting for the teacher to choose a context";
       return `watching (read-only): ${doing}`;
     }
@@ -143,6 +144,9 @@
           "it; or Accept to keep τ_D";
     }
     if (s.waiting_for === "context") return "choose a context and press Run";
+    if (s.waiting_for === "confirm") {
+      return "check the plan shown, then hold the deadman and press Move (or Cancel)";
+    }
     return s.phase || "…";
   }
 

@@ -195,6 +195,12 @@ function text(id, value) {
   if (el && el.textContent !== value) el.textContent = value;
 }
 
+// A stop that outlives the deadman (the Stop button, a fault) until Recover. The deadman's own
+// trip (a release, a closed page) is lowered by the next press, so a new page does not repeat it.
+function latchedStop(reason) {
+  return reason && !reason.startsWith("deadman:") ? ` (${reason})` : "";
+}
+
 function render() {
   if (!panel.active) return;
   const st = window.incremp.state;
@@ -218,7 +224,7 @@ function render() {
     : panel.held && safety.stopped ? `the deadman tripped (${safety.stopped}): release it and ` +
       "press again"
     : panel.held ? "deadman down, waiting for the server…"
-    : "deadman released: the robot does not move" + (safety.stopped ? ` (${safety.stopped})` : ""));
+    : "deadman released: the robot does not move" + latchedStop(safety.stopped));
   $("robot-deadman").classList.toggle("held", panel.held);
   $("robot-recover").disabled = !(mine && idle && s.waiting_for);
   $("robot-move-to-start").disabled = !(mine && idle && s.waiting_for);
