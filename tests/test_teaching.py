@@ -482,3 +482,15 @@ def test_the_frankas_position_limits_are_its_safety_limits_margin_included():
     np.testing.assert_allclose(robot.position_limits[:, 1], wide.position_upper - JOINT_MARGIN)
     assert FrankaRobot("127.0.0.1", limits=lim.replace(position_lower=None)).position_limits is None
     assert not robot.connected
+
+
+@pytest.mark.parametrize(
+    ("names", "count"), [(("distance",), "1 number"), (("x", "y"), "2 numbers")]
+)
+def test_a_context_of_the_wrong_length_is_named_in_the_singular_or_plural(names, count):
+    from incremp.teaching.protocols import check_context_bounds
+
+    bounds = [[0.0, 1.0]] * len(names)
+    with pytest.raises(ShapeError, match=rf"a context is {count} \[") as err:
+        check_context_bounds([0.5] * (len(names) + 1), bounds, names)
+    assert str(list(names)) in str(err.value)

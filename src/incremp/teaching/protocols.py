@@ -287,6 +287,10 @@ class Task(Protocol):
         ...
 
 
+def _numbers(n: int) -> str:
+    return "1 number" if n == 1 else f"{n} numbers"
+
+
 def check_context_bounds(
     context,
     bounds,
@@ -305,11 +309,11 @@ def check_context_bounds(
         c = np.array(context, dtype=float)
     except (TypeError, ValueError) as exc:
         raise ShapeError(
-            f"a context is {len(names)} numbers {list(names)}, got {context!r}"
+            f"a context is {_numbers(len(names))} {list(names)}, got {context!r}"
         ) from exc
     if c.shape != (b.shape[0],):
         raise ShapeError(
-            f"a context is {b.shape[0]} numbers {list(names)}, got shape {c.shape}"
+            f"a context is {_numbers(b.shape[0])} {list(names)}, got shape {c.shape}"
         )
     check_finite("context", c)
     outside = (c < b[:, 0]) | (c > b[:, 1])
