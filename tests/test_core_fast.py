@@ -207,3 +207,76 @@ def test_block_via_points_equal_the_dense_observation(seed, n_dims, n_basis, cou
         m3, _, _ = observe(mean if not batch else mean[0], cov, h, y, noise)
         np.testing.assert_allclose(g.mean, m3, rtol=1e-9, atol=1e-10)
 
+
+@SETTINGS
+@given(
+    n_basis=st.integers(1, 40),
+    width_per_spacing=st.floats(0.01, 5.0),
+    z=st.floats(0.0, 1.0),
+    derivative=st.sampled_from([0, 1]),
+)
+def test_basis_at_equals_the_basis_matrix(n_basis, width_per_spacing, z, derivative):
+    """``at`` (the via-point fast path, maximum from the nearest center) equals ``matrix``."""
+    from incremp.core.basis import NormalizedGaussianBasis
+
+    basis = NormalizedGaussianBasis(n_basis, width_per_spacing / max(n_basis - 1, 1))
+    ref = basis.derivative([z])[0] if derivative else basis.matrix([z])[0]
+    got = basis.at(z, derivative)
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * (np.abs(ref).max() + 1e-300))
+
+
+@SETTINGS
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_dims=st.integers(1, 4),
+    n_basis=st.integers(2, 10),
+    count=st.integers(1, 3),
+    fitted=st.booleans(),
+)
+def test_condition_equals_the_kalman_closed_form(seed, n_dims, n_basis, count, fitted):
+    """``ProMP.condition`` against ``mu + S H^T (H S H^T + N)^-1 (y - H mu)`` written densely."""
+    rng = np.random.default_rng(seed)
+    model = ProMP(n_dims, n_basis)
+    d = model.n_weights
+    if fitted:
+        z = np.linspace(0, 1, 30)
+        trajs = [
+            np.outer(np.sin(3 * z + rng.normal()), rng.normal(size=n_dims))
+            + 0.1 * rng.normal(size=(30, n_dims))
+            for _ in range(d + 3)
+        ]
+        g = model.fit(trajs).weight_distribution()
+        weights = None
+    else:
+        a = rng.standard_normal((d, d + 2))
+        g = Gaussian(rng.normal(size=d), a @ a.T / d)
+        weights = g
+    vps = via_points(rng, n_dims, count)
+    if count == 1 and rng.random() < 0.5:  # the shared fast path: one via point of every DoF
+        vps = [ViaPoint.position(float(rng.uniform()), rng.normal(size=n_dims), noise_var=1e-3)]
+    h = np.zeros((0, d))
+    for vp in vps:
+        psi = model.basis.at(vp.phase, vp.derivative)
+        dims = range(n_dims) if vp.dims is None else vp.dims
+        for k in dims:
+            row = np.zeros(d)
+            row[k * n_basis : (k + 1) * n_basis] = psi
+            h = np.vstack([h, row])
+    y = np.concatenate([vp.value for vp in vps])
+    noise = np.concatenate([vp.noise_var for vp in vps])
+    s = np.asarray(g.cov)
+    gram = h @ s @ h.T + np.diag(noise)
+    mean_ref = g.mean + s @ h.T @ np.linalg.solve(gram, y - h @ g.mean)
+    cov_ref = s - s @ h.T @ np.linalg.solve(gram, h @ s)
+    post = model.condition(vps, weights)
+    scale = np.abs(mean_ref).max() + 1.0
+    np.testing.assert_allclose(post.mean, mean_ref, rtol=1e-8, atol=1e-9 * scale)
+    np.testing.assert_allclose(post.cov, cov_ref, rtol=1e-7, atol=1e-9 * np.abs(s).max())
+    traj = model.trajectory(post.mean, 17)
+    np.testing.assert_allclose(
+        traj,
+        model.basis_matrix(17) @ post.mean.reshape(n_dims, -1).T,
+        rtol=1e-12,
+        atol=1e-12 * scale,
+    )

@@ -67,6 +67,9 @@ class NormalizedGaussianBasis:
             self.centers = np.linspace(0.0, 1.0, self.n_basis)
             spacing = 1.0 / (self.n_basis - 1)
         self.centers.setflags(write=False)
+        self._center_list = self.centers.tolist()
+        self._ones = np.ones(self.n_basis)
+        self._ones.setflags(write=False)
         if width is None:
             width = DEFAULT_WIDTH_PER_SPACING * spacing if self.n_basis > 1 else 0.5
         width = float(width)
@@ -115,18 +118,26 @@ class NormalizedGaussianBasis:
     def at(self, z: float, derivative: int = 0) -> NDArray[np.float64]:
         """``(N,)`` ``psi(z)`` (``derivative=0``) or ``d psi / dz`` (1) at one checked phase.
 
-        The fast path for via points (whose phase was checked when they were made).
+        The fast path for via points (whose phase was checked when they were made): the largest
+        exponent, which :meth:`matrix` subtracts as a row maximum, is the one of the center
+        nearest ``z`` (the centers are evenly spaced), found in Python instead of by a reduction.
         """
+        n = self.n_basis
+        k = 0 if n == 1 else min(max(round(z * (n - 1)), 0), n - 1)
+        near = z - self._center_list[k]
+        scale = -0.5 / self.width**2
         diff = z - self.centers
         a = diff * diff
-        a *= -0.5 / self.width**2
-        a -= a.max()
+        a *= scale
+        a -= scale * near * near
         psi = np.exp(a, out=a)
-        psi /= psi.sum()
+        psi /= psi @ self._ones
         if derivative == 0:
             return psi
-        grad = -diff / self.width**2
-        return psi * (grad - psi @ grad)
+        grad = diff * (-1.0 / self.width**2)
+        grad -= psi @ grad
+        grad *= psi
+        return grad
 
     def derivative(self, z: ArrayLike) -> NDArray[np.float64]:
         """``d psi_n / dz``, the derivative of the basis with respect to the phase.

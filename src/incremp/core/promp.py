@@ -37,7 +37,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from incremp.core.basis import NormalizedGaussianBasis, phase
 from incremp.core.gaussian import Gaussian, psd_factor, readonly, symmetrize
-from incremp.core.running import GEMM_SERIAL_MAX, RunningGaussian, check_magnitude, check_values
+from incremp.core.running import (
+    GEMM_SERIAL_MAX,
+    MAX_MAGNITUDE,
+    RunningGaussian,
+    check_magnitude,
+    check_values,
+)
 from incremp.core.threads import single_threaded
 from incremp.errors import NotFittedError, ShapeError, check_finite
 
@@ -210,6 +216,11 @@ def via_point_blocks(
         TypeError: for an entry that is not a :class:`ViaPoint`; ShapeError: for a via point whose
             values or dims do not match ``n_dims``.
     """
+    if len(via_points) == 1:  # the common case, checked without building lists
+        vp = via_points[0]
+        if isinstance(vp, ViaPoint) and vp.dims is None and vp.value.shape[0] == n_dims:
+            psi = basis.at(vp.phase, vp.derivative)
+            return Observation(_all_dims(n_dims), psi[None], vp.value, vp.noise_var, n_dims, True)
     dims: list[int] = []
     psis = []
     for vp in via_points:
@@ -238,8 +249,12 @@ def via_point_blocks(
         if vp.dims is None or tuple(vp.dims) == tuple(range(n_dims)):  # one psi for all DoFs
             return Observation(_all_dims(n_dims), psi[None], vp.value, vp.noise_var, n_dims, True)
         return Observation(
-            np.array(dims, dtype=np.intp), np.broadcast_to(psi, (k, n)), vp.value,
-            vp.noise_var, n_dims, False,
+            np.array(dims, dtype=np.intp),
+            np.broadcast_to(psi, (k, n)),
+            vp.value,
+            vp.noise_var,
+            n_dims,
+            False,
         )
     rows = np.empty((len(dims), n))
     r = 0
@@ -372,24 +387,26 @@ class _Dense:
 def _observe(mean, cov, obs, y, noise, evidence):
     m = y.shape[0]
     hs = obs.times_cov(cov)  # (m, d)
-    # H cov H^T: symmetric up to rounding, dpotrf reads its lower half; contiguous for the view
-    gram = np.ascontiguousarray(obs.apply(hs))
+    # G = H cov H^T + diag(noise): symmetric up to rounding, LAPACK reads its lower half
+    gram = np.ascontiguousarray(obs.apply(hs))  # contiguous for the diagonal view
     diag = gram.reshape(-1)[:: m + 1]  # a view (``gram.flat`` indexing is 3x slower)
-    diag += noise + 1e-12 * max(float(diag.sum()) / m, 0.0)
-    chol, info = scipy.linalg.lapack.dpotrf(gram, lower=1, clean=1)
+    diag += noise
+    diag += 1e-12 * max(float(gram.trace()) / m, 0.0)
+    resid = y - obs.apply(mean)  # (m,) or (B, m)
+    # one LAPACK call: the Cholesky factor of G and alpha = G^-1 resid
+    chol, alpha, info = _posv(gram, resid.T, lower=1, overwrite_a=1, overwrite_b=0)
     if info != 0:
         raise np.linalg.LinAlgError(
             "the via points are contradictory or redundant with zero noise (H Sigma H^T + "
             "diag(noise) is singular): give them a noise_var > 0"
         )
-    resid = (y - obs.apply(mean)).T  # (m,) or (m, B)
-    alpha, _ = scipy.linalg.lapack.dpotrs(chol, resid, lower=1)  # G^-1 resid
     new_mean = alpha.T @ hs
     new_mean += mean
 
     def posterior_cov() -> NDArray[np.float64]:
-        inv, _ = scipy.linalg.lapack.dtrtri(chol, lower=1)
-        b = inv @ hs  # L^-1 H cov, so that cov - b^T b = cov - (H cov)^T G^-1 H cov
+        # L^-1 H cov (dtrtrs reads only L: dposv leaves G's upper half in ``chol``), so that
+        # cov - b^T b = cov - (H cov)^T G^-1 H cov
+        b, _ = scipy.linalg.lapack.dtrtrs(chol, hs, lower=1)
         if m * cov.shape[0] ** 2 <= GEMM_SERIAL_MAX:
             out = b.T @ b
         else:
@@ -401,9 +418,12 @@ def _observe(mean, cov, obs, y, noise, evidence):
     if not evidence:
         return new_mean, _once(posterior_cov), None
     logdet = 2.0 * sum(math.log(v) for v in np.diag(chol).tolist())
-    quad = np.sum(resid * alpha, axis=0)
+    quad = np.sum(resid.T * alpha, axis=0)
     log_ev = -0.5 * (quad + logdet + m * math.log(2.0 * math.pi))
     return new_mean, _once(posterior_cov), float(log_ev) if np.ndim(log_ev) == 0 else log_ev
+
+
+_posv = scipy.linalg.lapack.dposv
 
 
 def _once(fn: Callable[[], NDArray[np.float64]]) -> Callable[[], NDArray[np.float64]]:
@@ -714,6 +734,7 @@ class ProMP:
             raise ValueError(f"noise_var must be finite and >= 0, got {noise_var!r}")
         self.noise_var = noise_var
         self._psi_cache: OrderedDict[int, NDArray] = OrderedDict()
+        self._psi_t_cache: OrderedDict[int, NDArray] = OrderedDict()
         self._proj_cache: OrderedDict[int, NDArray] = OrderedDict()
         self._fitted: RunningGaussian | None = None
         self._fitted_gaussian: Gaussian | None = None
@@ -753,6 +774,12 @@ class ProMP:
     def basis_matrix(self, n_steps: int) -> NDArray[np.float64]:
         """``(n_steps, N)`` matrix ``Psi`` (eq. 3) at ``z = linspace(0, 1, n_steps)``; cached."""
         return self._cached(self._psi_cache, n_steps, lambda: self.basis.matrix(phase(n_steps)))
+
+    def _basis_matrix_t(self, n_steps: int) -> NDArray[np.float64]:
+        """``(N, n_steps)`` ``Psi^T``, C-contiguous; cached."""
+        return self._cached(
+            self._psi_t_cache, n_steps, lambda: np.ascontiguousarray(self.basis_matrix(n_steps).T)
+        )
 
     def svd_factors(self, n_steps: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(U^T (r, n_steps), V f(S) (N, r))`` of eq. 4 from the SVD of ``Psi``; cached.
@@ -837,15 +864,18 @@ class ProMP:
                 f"weights must have shape ({self.n_weights},) or (B, {self.n_weights}), "
                 f"got {w.shape}"
             )
+        if w.ndim == 1 and float(w @ w) <= MAX_MAGNITUDE:  # one pass; NaN fails the test
+            return w
         check_values("weights", w)
         return w
 
     def trajectory(self, weights: ArrayLike, n_steps: int = 100) -> NDArray[np.float64]:
         """``(n_steps, n_dims)`` trajectory ``Psi w`` (eq. 2 without noise); batches lead."""
         w = self._check_weights(weights)
-        psi = self.basis_matrix(n_steps)
         wd = w.reshape(w.shape[:-1] + (self.n_dims, self.n_basis))
-        return np.matmul(psi, np.swapaxes(wd, -1, -2))
+        # (W Psi^T)^T with Psi^T contiguous: one product without copying either operand (the
+        # result is a transposed view of a (..., n_dims, n_steps) array)
+        return np.swapaxes(np.matmul(wd, self._basis_matrix_t(n_steps)), -1, -2)
 
     def velocity(self, weights: ArrayLike, n_steps: int = 100, duration: float = 1.0) -> NDArray:
         """``(n_steps, n_dims)`` velocity ``d tau / dt`` of a movement lasting ``duration``."""
