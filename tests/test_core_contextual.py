@@ -222,11 +222,19 @@ def test_cache_is_invalidated_by_every_update():
     model.predict(contexts[0], 40)
     model.partial_fit(trajs[5], contexts[5])
     fresh = ContextualProMP(2, 2, n_basis=5).fit(trajs, contexts)
-    np.testing.assert_array_equal(
-        model.predict(contexts[0], 40).mean, fresh.predict(contexts[0], 40).mean
+    # the updated model predicts from basis-space statistics it kept current (rank-1, as the
+    # scatter): equal to a fresh model's up to rounding
+    np.testing.assert_allclose(
+        model.predict(contexts[0], 40).mean,
+        fresh.predict(contexts[0], 40).mean,
+        rtol=1e-10,
+        atol=1e-12,
     )
-    np.testing.assert_array_equal(
-        model.predict(contexts[0], 40).std, fresh.predict(contexts[0], 40).std
+    np.testing.assert_allclose(
+        model.predict(contexts[0], 40).std,
+        fresh.predict(contexts[0], 40).std,
+        rtol=1e-10,
+        atol=1e-12,
     )
     old = model.predict(contexts[1], 40)
     old_mean, old_std = old.mean.copy(), old.std.copy()
@@ -438,15 +446,13 @@ def test_callers_arrays_are_not_modified_and_outputs_do_not_alias_state():
         d.std[0, 0] = 1.0
 
 
-
 def test_a_prediction_does_not_follow_later_changes_of_the_callers_context():
     model = ContextualProMP(2, 2, n_basis=5).fit(*demos(15, 6))
     for c in (np.array([0.3, -0.2]), np.array([[0.3, -0.2], [0.1, 0.4]])):
         d = model.predict(c, 20)  # the weight mean is computed lazily, after c changed
         c[...] = 100.0
-        np.testing.assert_allclose(
-            model.promp.trajectory(d.weight_mean, 20), d.mean, atol=1e-10
-        )
+        np.testing.assert_allclose(model.promp.trajectory(d.weight_mean, 20), d.mean, atol=1e-10)
+
 
 def test_singular_context_covariance_without_jitter_is_a_clear_error():
     from incremp.core.contextual import SingularContextError

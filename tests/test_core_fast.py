@@ -280,3 +280,120 @@ def test_condition_equals_the_kalman_closed_form(seed, n_dims, n_basis, count, f
         rtol=1e-12,
         atol=1e-12 * scale,
     )
+
+
+def fresh_copy(model):
+    """A model with the same state and no kept statistics or caches (through its file state)."""
+    return ContextualProMP.from_state(*model.to_state())
+
+
+class Session:
+    """A model and the demonstrations it holds, changed one operation at a time."""
+
+    def __init__(self, rng, n_dims, n_context, n_basis, forgetting):
+        self.rng, self.forgetting = rng, forgetting
+        self.args = (n_dims, n_context)
+        self.kwargs = {"n_basis": n_basis, "forgetting": forgetting}
+        self.trajs, self.contexts = demos(rng, 60, n_dims, n_context)
+        self.model = ContextualProMP(*self.args, **self.kwargs)
+        self.next, self.learned = 0, []
+        self.fit(n_context + 3)
+
+    def take(self, k):
+        out = [(self.trajs[i], self.contexts[i]) for i in range(self.next, self.next + k)]
+        self.next += k
+        return out
+
+    def fit(self, k):
+        pairs = self.take(k)
+        self.model.fit([t for t, _ in pairs], [c for _, c in pairs])
+        self.learned = pairs
+
+    def op_fit(self):
+        pair = self.take(1)[0]
+        self.model.partial_fit(*pair)
+        self.learned.append(pair)
+
+    def op_fit_weights(self):
+        tau, c = pair = self.take(1)[0]
+        self.model.partial_fit_weights(self.model.trajectory_weights(tau), c)
+        self.learned.append(pair)
+
+    def op_remove(self):
+        if len(self.learned) > self.args[1] + 2 and self.forgetting == 1.0:
+            self.model.remove(*self.learned.pop(int(self.rng.integers(len(self.learned)))))
+
+    def op_prior(self):
+        strength = float(self.rng.uniform(0.1, 3))
+        self.model.set_prior(weight_std=0.5, context_std=0.7, strength=strength)
+
+    def op_no_prior(self):
+        self.model.set_prior(strength=0.0)
+
+    def op_merge(self):
+        if not self.model.running.has_prior:
+            pairs = self.take(2)
+            other = ContextualProMP(*self.args, **self.kwargs)
+            other.fit([t for t, _ in pairs], [c for _, c in pairs])
+            self.model._rg.merge(other._rg)  # the accumulator changed behind the model's back
+            self.model.clear_cache()
+            self.learned += pairs
+
+    def op_load(self):
+        self.model = fresh_copy(self.model)
+
+    def op_copy(self):
+        self.model = self.model.copy()
+
+    def op_reset(self):
+        self.model.reset()
+        self.fit(self.args[1] + 3)
+
+
+def check_against_fresh(model, c, n_steps):
+    """Mean and std equal a fresh model's to 1e-10, and the dense closed form."""
+    if not model.is_fitted or model._rg.dof <= 0:
+        return
+    d = model.predict(c, n_steps)
+    ref = fresh_copy(model).predict(c, n_steps)
+    scale = np.abs(ref.mean).max() + 1.0
+    np.testing.assert_allclose(d.mean, ref.mean, rtol=1e-10, atol=1e-10 * scale)
+    np.testing.assert_allclose(d.std, ref.std, rtol=1e-10, atol=1e-10)
+    mean, std, _ = closed_form(model, c, n_steps)
+    np.testing.assert_allclose(d.mean, mean, rtol=1e-9, atol=1e-9 * scale)
+    np.testing.assert_allclose(d.std, std, rtol=1e-7, atol=1e-9)
+
+
+OPS = ["fit", "fit_weights", "remove", "prior", "no_prior", "merge", "load", "copy", "reset"]
+
+
+@SETTINGS
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_dims=st.integers(1, 3),
+    n_context=st.integers(1, 3),
+    n_basis=st.integers(2, 8),
+    forgetting=st.sampled_from([1.0, 0.9]),
+    n_steps=st.sampled_from([2, 17, 60]),
+    ops=st.lists(st.sampled_from([*OPS, "other_steps"]), min_size=1, max_size=8),
+)
+def test_kept_basis_statistics_follow_every_change(
+    seed, n_dims, n_context, n_basis, forgetting, n_steps, ops
+):
+    """The basis-space statistics partial_fit keeps current (R, V) never go stale.
+
+    After any sequence of updates, removals, prior changes, merges of the accumulator, file
+    round trips, copies, resets and predictions at another step count, the prediction (mean
+    and std) equals that of a fresh model with the same state (no kept statistics) to 1e-10,
+    and the dense closed form.
+    """
+    rng = np.random.default_rng(seed)
+    session = Session(rng, n_dims, n_context, n_basis, forgetting)
+    c = rng.uniform(-1, 1, n_context)
+    check_against_fresh(session.model, c, n_steps)
+    for op in ops:
+        if op == "other_steps":
+            session.model.predict(c, n_steps + 1).std  # noqa: B018
+        else:
+            getattr(session, f"op_{op}")()
+        check_against_fresh(session.model, c, n_steps)

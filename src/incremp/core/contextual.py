@@ -98,9 +98,11 @@ class StepTerms:
 
     Attributes:
         psi: ``(T, N)`` basis matrix.
-        table: ``(T * D, C + 1)`` ``[Psi K | Psi mu_w]``, row ``t * D + d`` (time-major): the mean
-            for ``c`` is ``table @ [c - mu_c; 1]`` (eqs. 12 and 16), a batch's means are
-            ``[C - mu_c, 1] @ table.T``.
+        table: ``(T * D, C + 1)`` ``[Psi B^T | Psi mu_w]``, row ``t * D + d`` (time-major), with
+            ``B = L^-1 Sigma_cw`` (:attr:`Conditioning.explained`): since ``K = B^T L^-1``, the
+            mean for ``c`` is ``table @ [L^-1 (c - mu_c); 1]`` (eqs. 12 and 16), and the first
+            ``C`` entries of a row are ``g_td L`` (``g_td = (Psi K)_td``), whose squares sum to
+            the variance the context explains (eq. 13).
     """
 
     __slots__ = ("psi", "table", "_std")
@@ -108,21 +110,6 @@ class StepTerms:
     def __init__(self, psi, table):
         self.psi, self.table = psi, table
         self._std: NDArray | None = None
-
-    @property
-    def augmented(self) -> NDArray[np.float64]:
-        """``(C + 1, T * D)`` ``[gain_t; base]`` (a transposed view of :attr:`table`)."""
-        return self.table.T
-
-    @property
-    def gain(self) -> NDArray[np.float64]:
-        """``(T * D, C)`` ``Psi K`` (a view of :attr:`table`)."""
-        return self.table[:, :-1]
-
-    @property
-    def gain_t(self) -> NDArray[np.float64]:
-        """``(C, T * D)`` ``(Psi K)^T`` (a view)."""
-        return self.table[:, :-1].T
 
     @property
     def base(self) -> NDArray[np.float64]:
@@ -148,8 +135,22 @@ class Conditioning:
     """
 
     __slots__ = (
-        "mu_w", "mu_c", "gain", "explained", "_factors", "_table_rows", "_moments", "_dims",
-        "_cov", "_tri", "_steps",
+        "mu_w",
+        "mu_c",
+        "_factors",
+        "_moments",
+        "_dims",
+        "_cov",
+        "_tri",
+        "_steps",
+        "_scale",
+        "_rows",
+        "_coef",
+        "_whiten_t",
+        "_kept_coef",
+        "_both",
+        "_table_rows",
+        "version",
     )
 
     def __init__(self, moments: Moments, n_dims: int, n_basis: int, jitter: float):
@@ -170,24 +171,89 @@ class Conditioning:
         inv, ainv = factors[1], factors[2]
         root = math.sqrt(scale)
         self._factors = (factors[0], inv, root)
-        # [B; K^T] = [L^-1; (Sigma_cc + J)^-1] Sigma_cw in one product (scatter units: the scale
-        # cancels in K and is a square root in B), then mu_w as the last row
-        m = np.array([x * root for r in inv for x in r] + [x for r in ainv for x in r])
-        both = np.empty((2 * c + 1, nw))
-        np.matmul(m.reshape(2 * c, c), rows[:, :nw], out=both[: 2 * c])
-        both[2 * c] = self.mu_w
-        both.setflags(write=False)
-        self.explained = both[:c]
-        self.gain = both[c : 2 * c].T
-        # [K | mu_w] as (N, D (C + 1)), column d (C + 1) + k: Psi @ it is the step table
-        self._table_rows = both[c:].reshape(c + 1, n_dims, n_basis).transpose(2, 1, 0).copy()
-        self._table_rows.shape = (n_basis, n_dims * (c + 1))
-        self._table_rows.setflags(write=False)
+        self._scale = scale
+        self.version = -1  # the accumulator's version it was built from (set by the model)
+        self._rows = rows[:, :nw]  # Sigma_cw / scale
+        # from the C x C factors in Python floats, one array: the coefficients of
+        # [K^T; B] = [(Sigma_cc + J)^-1; L^-1] Sigma_cw (scatter units: the scale cancels in K
+        # and is a square root in B), L^-T (true units) for the whitened context
+        # L^-1 (c - mu_c) of the mean, and blockdiag(sqrt(scale) L_s^-T, 1) that maps the kept
+        # scatter table Psi [S_wc | mu_w] to the step table Psi [B^T | mu_w]
+        keep = [
+            [root * inv[k][j] if k < c and j < c else 0.0 for k in range(c + 1)]
+            for j in range(c + 1)
+        ]
+        keep[c][c] = 1.0
+        m = np.array(
+            [x for r in ainv for x in r]
+            + [x * root for r in inv for x in r]
+            + [inv[j][i] / root for i in range(c) for j in range(c)]
+            + [x for r in keep for x in r]
+        )
+        cc = c * c
+        self._coef = m[: 2 * cc].reshape(2 * c, c)
+        self._whiten_t = m[2 * cc : 3 * cc].reshape(c, c)
+        self._kept_coef = m[3 * cc :].reshape(c + 1, c + 1)
+        self._both: NDArray | None = None  # [K^T; B; mu_w], on first use
+        self._table_rows: NDArray | None = None
         self._moments = moments
         self._dims = (n_dims, n_basis)
         self._cov: NDArray | None = None
         self._tri: tuple[NDArray, float] | None = None
         self._steps: OrderedDict[int, StepTerms] = OrderedDict()
+
+    def _products(self) -> NDArray[np.float64]:
+        """``(2 C + 1, n_weights)`` ``[K^T; B; mu_w]`` in one product (made on first use)."""
+        both = self._both
+        if both is None:
+            c, nw = self._rows.shape
+            both = np.empty((2 * c + 1, nw))
+            np.matmul(self._coef, self._rows, out=both[: 2 * c])
+            both[2 * c] = self.mu_w
+            self._both = both = readonly(both)
+        return both
+
+    @property
+    def gain(self) -> NDArray[np.float64]:
+        """``(n_weights, C)`` ``K = Sigma_wc (Sigma_cc + J)^-1`` (eq. 12)."""
+        return self._products()[: self.mu_c.shape[0]].T
+
+    @property
+    def explained(self) -> NDArray[np.float64]:
+        """``(C, n_weights)`` ``B = L^-1 Sigma_cw``: ``Sigma_w|c = Sigma_ww - B^T B`` (eq. 13)."""
+        c = self.mu_c.shape[0]
+        return self._products()[c : 2 * c]
+
+    def _step_rows(self) -> NDArray[np.float64]:
+        """``[B^T | mu_w]`` as ``(N, D (C + 1))`` (column ``d (C + 1) + k``), made on first use.
+
+        ``Psi @`` it is the step table.
+        """
+        rows = self._table_rows
+        if rows is None:
+            self._table_rows = rows = self._regroup(self._products()[self.mu_c.shape[0] :])
+        return rows
+
+    def _regroup(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(C + 1, D N)`` rows as the ``(N, D (C + 1))`` right factor of a step table."""
+        d, n = self._dims
+        k = rows.shape[0]
+        out = rows.reshape(k, d, n).transpose(2, 1, 0).copy()
+        out.shape = (n, d * k)
+        return readonly(out)
+
+    def scatter_table(self, promp: ProMP, n_steps: int) -> NDArray[np.float64]:
+        """``(T D, C + 1)`` ``Psi [S_wc | mu_w]`` (time-major rows), without a prior.
+
+        ``S_wc`` in scatter units (the rows this conditioning was built from); the model keeps
+        it current by rank-1 updates and maps it to the step table with :attr:`_kept_coef`.
+        """
+        c, nw = self._rows.shape
+        rows = np.empty((c + 1, nw))
+        rows[:c] = self._rows
+        rows[c] = self.mu_w
+        prod = serial_matmul(promp.basis_matrix(n_steps), self._regroup(rows))
+        return prod.reshape(-1, c + 1)
 
     @property
     def chol(self) -> NDArray[np.float64]:
@@ -221,11 +287,22 @@ class Conditioning:
         """``mu_w|c = mu_w + K (c - mu_c)`` (eq. 12) for ``(C,)`` or ``(B, C)`` contexts."""
         return self.mu_w + (c - self.mu_c) @ self.gain.T
 
-    def for_steps(self, promp: ProMP, n_steps: int) -> StepTerms:
-        """The :class:`StepTerms` at ``n_steps`` (one matrix product; cached)."""
+    def for_steps(
+        self, promp: ProMP, n_steps: int, kept: NDArray[np.float64] | None = None
+    ) -> StepTerms:
+        """The :class:`StepTerms` at ``n_steps`` (one matrix product; cached).
+
+        ``kept``: the transpose of the model's current ``Psi [S_wc | mu_w]``
+        (:meth:`scatter_table`) at ``n_steps``; then the table is
+        ``kept.T @ blockdiag(sqrt(scale) L_s^-T, 1)``, a ``(T D, C + 1) x (C + 1, C + 1)``
+        product instead of a ``Psi`` product.
+        """
         terms = self._steps.get(n_steps)
         if terms is None:
-            terms = self._make_steps(promp, n_steps)
+            if kept is None:
+                terms = self._make_steps(promp, n_steps)
+            else:
+                terms = StepTerms(promp.basis_matrix(n_steps), readonly(kept.T @ self._kept_coef))
             self._steps[n_steps] = terms
             if len(self._steps) > STEPS_CACHE:
                 self._steps.popitem(last=False)
@@ -233,10 +310,12 @@ class Conditioning:
 
     def _make_steps(self, promp: ProMP, n_steps: int) -> StepTerms:
         psi = promp.basis_matrix(n_steps)
-        prod = serial_matmul(psi, self._table_rows)  # (T, D (C + 1)), row-major: (t, d, k)
+        prod = serial_matmul(psi, self._step_rows())  # (T, D (C + 1)), row-major: (t, d, k)
         return StepTerms(psi, readonly(prod.reshape(-1, self.mu_c.shape[0] + 1)))
 
-    def std(self, promp: ProMP, terms: StepTerms) -> NDArray[np.float64]:
+    def std(
+        self, promp: ProMP, terms: StepTerms, scatter_var: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
         """``(T, D)`` marginal stds ``sqrt(sigma^2 + diag(Psi_d Sigma_w|c,dd Psi_d^T))`` (eq. 17).
 
         ``Sigma_w|c,dd = Sigma_dd - K_d A K_d^T`` (eq. 13 with ``A = Sigma_cc + J = L L^T``), so
@@ -248,25 +327,35 @@ class Conditioning:
         state (:meth:`triangles`). For a step count too large to cache ``Q``: the batched
         product ``Psi @ Sigma_dd`` summed against ``Psi``. No ``(d, d)`` matrix is formed.
         Cached in ``terms``.
+
+        ``scatter_var``: the ``(T, D)`` first terms in scatter units (``psi_t^T S_dd psi_t``,
+        without a prior), when the model keeps them current (``ContextualProMP`` does, by rank-1
+        updates in basis space); then no product is needed at all.
         """
         if terms._std is None:
             psi = terms.psi
-            q = promp.basis_pairs(psi.shape[0])
-            if q is None:
-                var = self._block_variances(psi).reshape(-1)
+            if scatter_var is not None:
+                var = scatter_var.reshape(-1) * self._scale
             else:
-                tri, scale = self.triangles()
-                var = (q @ tri).reshape(-1)
-                if scale != 1.0:
-                    var *= scale
-            low, _, root = self._factors
-            u = terms.table[:, :-1] @ (np.array(low) * root)  # (T D, C): g_td L
-            u *= u
-            var -= u @ np.ones(u.shape[1])  # (numpy's sum over a short axis is 10x slower)
+                var = self._first_terms(promp, psi)
+            u = terms.table[:, :-1]  # (T D, C): g_td L
+            u = u * u
+            var -= u @ _ones(u.shape[1])  # (numpy's sum over a short axis is 10x slower)
             np.maximum(var, 0.0, out=var)
             var += promp.noise_var
             terms._std = readonly(np.sqrt(var, out=var).reshape(psi.shape[0], -1))
         return terms._std
+
+    def _first_terms(self, promp: ProMP, psi: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(T D,)`` ``psi_t^T Sigma_dd psi_t`` (time-major), a new array: ``Q @ triangles``."""
+        q = promp.basis_pairs(psi.shape[0])
+        if q is None:
+            return self._block_variances(psi).reshape(-1)
+        tri, scale = self.triangles()
+        var = (q @ tri).reshape(-1)
+        if scale != 1.0:
+            var *= scale
+        return var
 
     def triangles(self) -> tuple[NDArray[np.float64], float]:
         """``(tri, scale)``: ``tri * scale`` are the upper triangles of the diagonal DoF blocks.
@@ -303,6 +392,11 @@ class Conditioning:
         var = np.einsum("dtn,tn->td", np.matmul(psi, view[0]), psi)
         var *= view[1]
         return var
+
+
+@functools.lru_cache(maxsize=8)
+def _ones(n: int) -> NDArray[np.float64]:
+    return readonly(np.ones(n))
 
 
 @functools.lru_cache(maxsize=8)
@@ -612,6 +706,87 @@ class ContextualProMP:
         return np.concatenate([self.trajectory_weights(trajectory), self._context(context)])
 
     # ------------------------------------------------------------------ learning
+    #: Basis-space statistics of the data at one step count, kept current by :meth:`_learn`:
+    #: ``[accumulator, version, n_steps, R^T, V]`` with ``R = Psi [S_wc | mu_w]``
+    #: (``(T D, C + 1)``, time-major rows; kept transposed, so that updates write whole rows)
+    #: and ``V[t, d] = psi_t^T S_dd psi_t`` (``(T, D)``; None until a std is asked for), ``S``
+    #: the data scatter (no prior). See :meth:`_kept_table`.
+    _kept: list | None = None
+
+    def _kept_now(self, n_steps: int | None = None) -> list | None:
+        """:attr:`_kept` if it describes the accumulator's current state (at ``n_steps``)."""
+        k = self._kept
+        rg = self._rg
+        if k is None or k[0] is not rg or k[1] != rg.version:
+            return None
+        return k if n_steps is None or k[2] == n_steps else None
+
+    def _learn(self, x: NDArray[np.float64]) -> None:
+        """Eqs. 18-19 on the accumulator, and the same update of the kept ``R`` and ``V``.
+
+        With ``delta = x - mu``, ``a = n / (n + 1)`` (``n`` after forgetting by ``lambda``) and
+        ``p = Psi delta_w`` (``(T, D)``, one product): ``S <- lambda S + a delta delta^T`` and
+        ``mu <- mu + delta / (n + 1)`` make ``R_wc <- lambda R_wc + a p delta_c^T``,
+        ``R_mu <- R_mu + p / (n + 1)`` and ``V <- lambda V + a p^2``.
+        """
+        rg = self._rg
+        k = self._kept_now()
+        self._cond = None
+        if k is None or rg.has_prior:
+            self._kept = None
+            rg.update(x, checked=True)
+            return
+        lam = rg.forgetting
+        n_old = rg.n * lam
+        nw, nc = self.n_weights, self.n_context
+        delta = x - rg._mean
+        rg.update(x, checked=True)
+        rt, v = k[3], k[4]  # rt = R^T, (C + 1, T D)
+        p = self.promp.basis_matrix(k[2]) @ delta[:nw].reshape(self.n_dims, self.n_basis).T
+        flat = p.reshape(-1)
+        a = n_old / (n_old + 1.0)
+        if lam != 1.0:
+            rt[:nc] *= lam
+        rt[:nc] += np.multiply.outer(a * delta[nw:], flat)
+        rt[nc] += flat / (n_old + 1.0)
+        if v is not None:
+            if lam != 1.0:
+                v *= lam
+            p *= p
+            p *= a
+            v += p
+        k[1] = rg.version
+
+    def _kept_table(self, cond: Conditioning, n_steps: int) -> NDArray[np.float64] | None:
+        """The kept ``R^T`` at ``n_steps``, made from ``cond`` if missing (None with a prior).
+
+        Made once (:meth:`Conditioning.scatter_table`) for the state ``cond`` was built from,
+        then kept current by :meth:`_learn`; any other change (remove, merge, reset, a prior, a
+        new accumulator) changes the accumulator's version, and the next prediction makes it
+        anew.
+        """
+        k = self._kept_now(n_steps)
+        if k is not None:
+            return k[3]
+        rg = self._rg
+        if rg.has_prior or rg.dof <= 0.0 or cond.version != rg.version:
+            return None
+        rt = np.ascontiguousarray(cond.scatter_table(self.promp, n_steps).T)
+        self._kept = [rg, rg.version, n_steps, rt, None]
+        return rt
+
+    def _kept_variances(self, cond: Conditioning, n_steps: int) -> NDArray[np.float64] | None:
+        """The kept ``V`` at ``n_steps`` (made once as ``Q @ triangles``), or None."""
+        k = self._kept_now(n_steps)
+        if k is None or cond.version != k[1]:
+            return None
+        if k[4] is None:
+            q = self.promp.basis_pairs(n_steps)
+            if q is None:
+                return None
+            k[4] = q @ cond.triangles()[0]
+        return k[4]
+
     def partial_fit(self, trajectory, context: ArrayLike) -> ContextualProMP:
         """Learn one demonstration: eq. 4, then the Welford update of eqs. 18-20; O(d^2).
 
@@ -623,16 +798,12 @@ class ContextualProMP:
         Returns:
             self.
         """
-        x = self._sample(trajectory, context)
-        self._cond = None
-        self._rg.update(x, checked=True)
+        self._learn(self._sample(trajectory, context))
         return self
 
     def partial_fit_weights(self, weights: ArrayLike, context: ArrayLike) -> ContextualProMP:
         """Learn one ``(n_weights,)`` weight vector with its context (eqs. 18-20)."""
-        x = np.concatenate([self.check_weights(weights), self._context(context)])
-        self._cond = None
-        self._rg.update(x, checked=True)
+        self._learn(np.concatenate([self.check_weights(weights), self._context(context)]))
         return self
 
     def fit(self, trajectories: Sequence, contexts: ArrayLike) -> ContextualProMP:
@@ -699,7 +870,9 @@ class ContextualProMP:
     def _build_conditioning(self) -> Conditioning:
         self.require_fitted()
         try:
-            return Conditioning(self._rg.snapshot(), self.n_dims, self.n_basis, self.context_jitter)
+            cond = Conditioning(self._rg.snapshot(), self.n_dims, self.n_basis, self.context_jitter)
+            cond.version = self._rg.version
+            return cond
         except np.linalg.LinAlgError as err:
             raise SingularContextError(
                 f"the context covariance is singular after {self.n_samples_} "
@@ -753,19 +926,20 @@ class ContextualProMP:
         """
         c = self._context(context, batch=True)
         cond = self.conditioning()
-        terms = cond.for_steps(self.promp, n_steps)
         if via_points:
+            terms = cond.for_steps(self.promp, n_steps)
             return self._predict_via(c, cond, terms, via_points, evidence=False)[0]
-        mean, dc = self._mean(c, cond, terms, out)
+        terms = cond.for_steps(self.promp, n_steps, self._kept_table(cond, n_steps))
+        mean, dz = self._mean(c, cond, terms, out)
         promp = self.promp
         return TrajectoryDistribution._lazy(
             terms.psi,
             promp.n_dims,
             promp.noise_var,
             mean=mean,
-            weight_mean_fn=lambda: cond.mu_w + dc @ cond.gain.T,
+            weight_mean_fn=lambda: cond.mu_w + dz @ cond.explained,
             weight_cov_fn=cond.cond_cov,
-            std_fn=lambda: cond.std(promp, terms),
+            std_fn=lambda: cond.std(promp, terms, self._kept_variances(cond, n_steps)),
         )
 
     def _mean(
@@ -773,15 +947,15 @@ class ContextualProMP:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The mean trajectory (eqs. 12 and 16) from the cached terms, and ``c - mu_c``.
 
-        One product of the step table with ``[c - mu_c; 1]`` (``c1``, a new array: the lazy
-        weight mean never sees the caller's ``c``).
+        One product of the step table with ``[L^-1 (c - mu_c); 1]`` (``c1``, a new array: the
+        lazy weight mean never sees the caller's ``c``); returns the whitened ``L^-1 (c - mu_c)``.
         """
         n_steps, d = terms.psi.shape[0], self.n_dims
         nc = self.n_context
         table = terms.table
         if c.ndim == 1:
             c1 = np.empty(nc + 1)
-            np.subtract(c, cond.mu_c, out=c1[:nc])
+            np.matmul(c - cond.mu_c, cond._whiten_t, out=c1[:nc])
             c1[nc] = 1.0
             if out is None:
                 mean = (table @ c1).reshape(n_steps, d)
@@ -793,7 +967,7 @@ class ContextualProMP:
         b = c.shape[0]
         shape = (b, n_steps, d)
         c1 = np.empty((b, nc + 1))
-        np.subtract(c, cond.mu_c, out=c1[:, :nc])
+        np.matmul(c - cond.mu_c, cond._whiten_t, out=c1[:, :nc])
         c1[:, nc] = 1.0
         if out is None:
             mean = (c1 @ table.T).reshape(shape)

@@ -155,7 +155,12 @@ def _rank1(scatter: NDArray[np.float64], alpha: float, v: NDArray[np.float64]) -
     for start in range(0, d, step):
         stop = min(start + step, d)
         blas.dgemm(
-            alpha, col, col[start:stop], beta=1.0, c=f_view[:, start:stop], trans_b=1,
+            alpha,
+            col,
+            col[start:stop],
+            beta=1.0,
+            c=f_view[:, start:stop],
+            trans_b=1,
             overwrite_c=True,
         )
 
@@ -314,6 +319,7 @@ class RunningGaussian:
         strength = float(strength)
         if not (np.isfinite(strength) and 0.0 <= strength <= MAX_MAGNITUDE):
             raise ValueError(f"prior strength must be a finite number >= 0, got {strength!r}")
+        self._version += 1
         if strength == 0.0:
             self._prior_mean = self._prior_cov = None
             self._prior_strength = 0.0
@@ -358,6 +364,18 @@ class RunningGaussian:
         return self._prior_strength > 0.0
 
     # ------------------------------------------------------------------ state
+    #: Bumped on every change of the data statistics or the prior (see :attr:`version`).
+    _version = 0
+
+    @property
+    def version(self) -> int:
+        """A counter that changes with every update, removal, merge, reset or prior change.
+
+        Lets a caller keep quantities derived from the statistics and know when they are stale
+        (:class:`~incremp.core.contextual.ContextualProMP` keeps its basis-space variances so).
+        """
+        return self._version
+
     @property
     def n(self) -> float:
         """Effective number of data samples (an integer when ``forgetting == 1``)."""
@@ -481,6 +499,7 @@ class RunningGaussian:
 
     def _update(self, x: NDArray[np.float64]) -> None:
         self._own_scatter()
+        self._version += 1
         lam = self.forgetting
         if lam != 1.0:
             self._n *= lam
@@ -561,6 +580,7 @@ class RunningGaussian:
         self._n = 0.0
         self._mean = np.zeros(self.dim)
         self._scatter = np.zeros((self.dim, self.dim))
+        self._version += 1
 
     def _downdate(self, x: NDArray[np.float64], n_new: float, *, check_psd: bool) -> None:
         delta = x - self._mean
@@ -584,8 +604,10 @@ class RunningGaussian:
             n_new /= lam
             scatter /= lam
         self._n, self._mean, self._scatter = n_new, mean, scatter
+        self._version += 1
 
     def _reset_data(self) -> None:
+        self._version += 1
         self._n = 0.0
         self._mean = np.zeros(self.dim)
         self._scatter = np.zeros((self.dim, self.dim))
@@ -633,6 +655,7 @@ class RunningGaussian:
             self._scatter = scatter
             self._n = n
         self._set_prints(prints)
+        self._version += 1
         return self
 
     def _same_prior(self, other: RunningGaussian) -> bool:
@@ -729,6 +752,7 @@ class RunningGaussian:
             forgetting=float(np.asarray(arrays[f"{prefix}forgetting"])),
         )
         out._n, out._mean, out._scatter = n, mean, np.ascontiguousarray(scatter)
+        out._version += 1
         out._readers = None
         prints = arrays.get(f"{prefix}fingerprints") if hasattr(arrays, "get") else None
         if prints is None:
