@@ -2,28 +2,41 @@
 
 Run it as a user runs the library, in a plain ``python`` process WITHOUT ``OPENBLAS_NUM_THREADS``
 set: ``PYTHONPATH=src .venv/bin/python benchmarks/core.py`` (``--quick`` for fewer repeats). Each
-figure is measured twice in the same run: with OpenBLAS at its default thread count (one per core)
-and inside ``threadpoolctl.threadpool_limits(1)``. Times are ``median [min-max]`` CPU time
-(``time.process_time``: the machine is shared, wall time measures the other jobs) of ``repeat``
-runs, each the mean of ``number`` calls, in microseconds.
+figure is measured with OpenBLAS at its default thread count (one per core) and, right after,
+inside ``threadpoolctl.threadpool_limits(1)``; the row ends with the 1-minute load average when
+it was taken. Every timing reports two clocks, as ``median [min-max]`` over ``repeat`` runs
+(each the mean of ``number`` calls), in microseconds:
+
+* ``wall`` (``time.perf_counter``): what a user waits; on a shared machine it also measures the
+  other jobs;
+* ``cpu`` (``time.process_time``: all threads of the process). OpenBLAS workers woken by a
+  threaded call (a peer's 140 x 140 product, the 10k-context batch) spin for up to ~0.1 s after
+  it and that spin is CPU time of the process: before every timed run the benchmark waits until
+  no other thread of the process burns CPU (:func:`settle`), so each figure is charged only for
+  the threads it wakes itself. (Without that, a figure taken after a threaded one doubled.)
+
+Ratios are paired: the two sides are timed back to back in each of ``3 * repeat`` runs (each
+side settled first) and the row gives ``median [min-max]`` of the per-run ratios, so that load
+swings between runs cancel: ``x cold / numpy floor`` (lower is better) and ``x mp / via point``
+(higher is better), each by wall and by CPU time.
 
 For each (n_dims, n_basis, n_context) a ContextualProMP is fitted to 30 demonstrations of 100
 steps; then:
 
 * ``predict mean`` / ``mean+std``: ``model.predict(c, 100)`` with the cache warm;
 * ``cold mean`` / ``cold predict``: the mean (mean + std) on the first call after an update
-  (``clear_cache()`` as every update does), beside two floors on preallocated operands (printed
-  with the table, see :data:`FLOORS`): ``numpy floor``, the issue's one matmul per cached term
-  (``Psi @ mu_w``, ``Psi @ K``, for the std the batched ``Psi @ Sigma_dd``), and ``library
-  floor``, the products the library's cold predict actually makes;
-* ``partial_fit``: one 100-step demonstration (eq. 4 + rank-1 update, eqs. 18-20), with the
-  library's BLAS guard (:mod:`incremp.core.threads`) and without it (``guard off``);
-* ``fit + predict``: ``partial_fit`` and the next ``predict`` (mean + std): one teaching step;
+  (``clear_cache()``, as every update does; the basis-space statistics ``partial_fit`` keeps
+  current stay, as after a real update); ``cold, rebuilt``: the same after a change that drops
+  them (a ``remove``, merge, prior change or load), which makes them anew;
+* ``numpy floor`` / ``(mean)``: the issue's one matmul per cached term on preallocated operands
+  (:func:`floor`): ``Psi @ mu_w``, ``Psi @ K`` and for the std the batched ``Psi @ Sigma_dd``;
+* ``partial_fit``: one 100-step demonstration (eq. 4, eqs. 18-20 and the update of the kept
+  basis-space statistics); ``fit + predict``: it and the next ``predict`` (mean + std), one
+  teaching step;
 * ``via point``: ``ProMP.condition([ViaPoint])`` + the conditioned mean trajectory, against
   movement_primitives' ``condition_position`` (which forms the posterior mean and covariance)
   on the same weight distribution; ``via point + cov``: ours plus the posterior weight
-  covariance (formed on first access). ``x mp / ...``: the speed-up, from ``3 * repeat`` runs
-  with the two timed back to back in each (median [min-max] of the per-run ratios);
+  covariance (formed on first access);
 * ``10k contexts``: ``predict(C, 100).mean`` for 10,000 contexts (BLAS threads help here; the
   library leaves them on);
 * ``gmr condition``: ``gmr.MVN(mean, cov).condition(context_indices, c)`` (weights only).
@@ -43,7 +56,6 @@ import platform
 import statistics
 import sys
 import time
-import timeit
 from collections.abc import Callable
 
 import numpy as np
@@ -57,33 +69,62 @@ from incremp.core.running import _rank1
 
 CONFIGS = [(7, 20, 2), (30, 20, 2)]
 N_STEPS = 100
-CPU = time.process_time
+Stat = tuple[float, float, float]
 
 
-def measure(fn: Callable[[], object], number: int, repeat: int) -> tuple[float, float, float]:
-    """``(median, min, max)`` CPU seconds per call over ``repeat`` runs of ``number`` calls.
+def settle(max_wait: float = 0.5) -> None:
+    """Wait until no other thread of the process burns CPU (parked OpenBLAS workers).
 
-    CPU time of the process (``time.process_time``, all its threads): on a machine shared with
-    other jobs, wall time mostly measures their load.
+    Polls 5 ms sleeps until the CPU time of the other threads grows by less than 0.2 ms in one;
+    at most ``max_wait`` seconds.
     """
+    end = time.perf_counter() + max_wait
+    while time.perf_counter() < end:
+        p0, t0 = time.process_time(), time.thread_time()
+        time.sleep(0.005)
+        if (time.process_time() - p0) - (time.thread_time() - t0) < 2e-4:
+            return
+
+
+def timed(fn: Callable[[], object], number: int) -> tuple[float, float]:
+    """``(wall, cpu)`` seconds per call of ``number`` calls, after :func:`settle`.
+
+    Two untimed calls after settling warm the caches the sleep let other processes take.
+    """
+    settle()
+    fn(), fn()
+    w0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(number):
+        fn()
+    return (time.perf_counter() - w0) / number, (time.process_time() - c0) / number
+
+
+def spread(values: list[float]) -> Stat:
+    return statistics.median(values), min(values), max(values)
+
+
+def measure(fn: Callable[[], object], number: int, repeat: int) -> tuple[Stat, Stat]:
+    """``(wall, cpu)``, each ``(median, min, max)`` seconds per call over ``repeat`` runs."""
     fn()  # warm up
-    times = [t / number for t in timeit.repeat(fn, number=number, repeat=repeat, timer=CPU)]
-    return statistics.median(times), min(times), max(times)
+    runs = [timed(fn, number) for _ in range(repeat)]
+    return spread([w for w, _ in runs]), spread([c for _, c in runs])
 
 
-def paired(a: Callable[[], object], b: Callable[[], object], number: int, repeat: int):
-    """Per-repeat ratios ``time(b) / time(a)``, ``a`` and ``b`` timed back to back each repeat.
+def paired(
+    a: Callable[[], object], b: Callable[[], object], na: int, nb: int, repeat: int
+) -> tuple[Stat, Stat]:
+    """Per-run ratios ``time(b) / time(a)`` (wall, cpu), ``a`` and ``b`` timed back to back.
 
-    Returns ``(median, min, max)`` of the ratios: pairing cancels most of the load swings that
-    move both (movement_primitives' own time swings 173-600 us between runs here).
+    ``na`` / ``nb`` calls a side per run. Pairing cancels most of the load swings that move both.
     """
     a(), b()
-    ratios = []
+    walls, cpus = [], []
     for _ in range(repeat):
-        ta = timeit.timeit(a, number=number, timer=CPU)
-        tb = timeit.timeit(b, number=number, timer=CPU)
-        ratios.append(tb / ta)
-    return statistics.median(ratios), min(ratios), max(ratios)
+        wa, ca = timed(a, na)
+        wb, cb = timed(b, nb)
+        walls.append(wb / wa)
+        cpus.append(cb / ca)
+    return spread(walls), spread(cpus)
 
 
 def demos(n_dims: int, n_context: int, rng: np.random.Generator, n: int = 30):
@@ -96,17 +137,6 @@ def demos(n_dims: int, n_context: int, rng: np.random.Generator, n: int = 30):
         trajs.append(tau + 0.01 * rng.standard_normal(tau.shape))
         contexts.append(c)
     return trajs, np.array(contexts)
-
-
-class GuardOff:
-    """Turn the library's BLAS guard off for a measurement (what the library did before)."""
-
-    def __enter__(self):
-        self.saved = threads._blas_controllers()
-        threads._controllers = []
-
-    def __exit__(self, *exc):
-        threads._controllers = self.saved
 
 
 def floor(model: ContextualProMP, n_steps: int, *, std: bool = True) -> Callable[[], object]:
@@ -130,85 +160,59 @@ def floor(model: ContextualProMP, n_steps: int, *, std: bool = True) -> Callable
     return run
 
 
-def library_floor(
-    model: ContextualProMP, n_steps: int, *, std: bool = True
-) -> Callable[[], object]:
-    """The products the library's cold predict makes, as bare numpy calls (preallocated).
-
-    ``[B; K^T] = M @ Sigma_c.`` ((2C x C) x (C x D N)), the step table ``Psi @ [K | mu_w]``
-    (T x N x D (C + 1)), the mean ``table @ [c - mu_c; 1]``; for the std ``Q @ triangles``
-    (T x N (N + 1) / 2 x D, the basis pair products) and the explained part ``G @ L``
-    ((T D) x C x C). Everything else a cold predict does (reading the state, the C x C factor,
-    checks, the result objects) is overhead above this floor.
-    """
-    d, n, c = model.n_dims, model.n_basis, model.n_context
-    rng = np.random.default_rng(0)
-    nw, npairs = d * n, n * (n + 1) // 2
-    psi = model.promp.basis_matrix(n_steps)
-    q = model.promp.basis_pairs(n_steps)
-    m, rows = rng.random((2 * c, c)), rng.random((c, nw + c))
-    rt, c1 = rng.random((n, d * (c + 1))), rng.random(c + 1)
-    tri, low = rng.random((npairs, d)), rng.random((c, c))
-    both, table = np.empty((2 * c, nw)), np.empty((n_steps, d * (c + 1)))
-    mean, var, u = np.empty(n_steps * d), np.empty((n_steps, d)), np.empty((n_steps * d, c))
-
-    def run():
-        np.matmul(m, rows[:, :nw], out=both)
-        np.matmul(psi, rt, out=table)
-        flat = table.reshape(-1, c + 1)
-        np.matmul(flat, c1, out=mean)
-        if std:
-            np.matmul(q, tri, out=var)
-            np.matmul(flat[:, :c], low, out=u)
-
-    return run
+Figure = Callable[[], tuple[Stat, Stat]]
 
 
-def bench(config, number: int, repeat: int, *, peers: bool) -> dict[str, tuple[float, ...]]:
-    n_dims, n_basis, n_context = config
-    rng = np.random.default_rng(0)
-    trajs, contexts = demos(n_dims, n_context, rng)
-    model = ContextualProMP(n_dims, n_context, n_basis=n_basis).fit(trajs, contexts)
+def model_figures(model, trajs, contexts, number: int, repeat: int) -> dict[str, Figure]:
+    """The ContextualProMP rows: predictions warm and cold against the numpy floor, updates."""
     c = contexts[3] + 0.01
     few = max(number // 10, 5)
-    r: dict[str, tuple[float, ...]] = {}
-    r["predict mean"] = measure(lambda: model.predict(c, N_STEPS).mean, number, repeat)
 
     def both(m=model):
         d = m.predict(c, N_STEPS)
         return d.mean, d.std
 
-    r["predict mean+std"] = measure(both, number, repeat)
-    r["cold mean"] = measure(lambda: model.clear_cache().predict(c, N_STEPS).mean, few, repeat)
-    r["numpy floor (mean)"] = measure(floor(model, N_STEPS, std=False), number, repeat)
-    r["library floor (mean)"] = measure(library_floor(model, N_STEPS, std=False), number, repeat)
-    r["cold predict"] = measure(lambda: both(model.clear_cache()), few, repeat)
-    r["numpy floor"] = measure(floor(model, N_STEPS), number, repeat)
-    r["library floor"] = measure(library_floor(model, N_STEPS), number, repeat)
+    def cold_mean():
+        return model.clear_cache().predict(c, N_STEPS).mean
+
+    def cold():
+        return both(model.clear_cache())
+
+    def rebuilt():  # what a remove / merge / prior change / load leaves: no kept statistics
+        model._kept = None
+        return both(model.clear_cache())
+
+    floor_mean, floor_all = floor(model, N_STEPS, std=False), floor(model, N_STEPS)
     learner = model.copy()
+    learner.predict(c, N_STEPS).std  # noqa: B018 - the kept statistics, as in the teaching loop
     tau, ctx = trajs[0], contexts[0]
-    r["partial_fit"] = measure(lambda: learner.partial_fit(tau, ctx), number, repeat)
-    with GuardOff():
-        r["partial_fit guard off"] = measure(lambda: learner.partial_fit(tau, ctx), number, repeat)
-    r["fit + predict"] = measure(lambda: both(learner.partial_fit(tau, ctx)), few, repeat)
-    promp = ProMP(n_dims, n_basis).fit(trajs)
-    vp = ViaPoint.position(0.5, trajs[1][50], noise_var=1e-4)
-    r["via point"] = measure(
-        lambda: promp.trajectory(promp.condition([vp]).mean, N_STEPS), few, repeat
-    )
-    r["via point + cov"] = measure(lambda: promp.condition([vp]).cov, few, repeat)
-    batch = rng.uniform(-1, 1, (10_000, n_context))
-    r["10k contexts"] = measure(lambda: model.predict(batch, N_STEPS).mean, 5, repeat)
-    if peers:
-        r.update(peer_figures(model, promp, vp, c, few, repeat))
-    return r
+    batch = np.random.default_rng(1).uniform(-1, 1, (10_000, model.n_context))
+    runs = 3 * repeat
+    return {
+        "predict mean": lambda: measure(lambda: model.predict(c, N_STEPS).mean, number, repeat),
+        "predict mean+std": lambda: measure(both, number, repeat),
+        "cold mean": lambda: measure(cold_mean, few, repeat),
+        "numpy floor (mean)": lambda: measure(floor_mean, number, repeat),
+        "x cold mean / floor": lambda: paired(floor_mean, cold_mean, few, few, runs),
+        "cold predict": lambda: measure(cold, few, repeat),
+        "numpy floor": lambda: measure(floor_all, number, repeat),
+        "x cold / numpy floor": lambda: paired(floor_all, cold, few, few, runs),
+        "cold, rebuilt": lambda: measure(rebuilt, few, repeat),
+        "x rebuilt / numpy floor": lambda: paired(floor_all, rebuilt, few, few, runs),
+        "partial_fit": lambda: measure(lambda: learner.partial_fit(tau, ctx), number, repeat),
+        "fit + predict": lambda: measure(lambda: both(learner.partial_fit(tau, ctx)), few, repeat),
+        "10k contexts": lambda: measure(lambda: model.predict(batch, N_STEPS).mean, 2, repeat),
+    }
 
 
-def peer_figures(model, promp, vp, c, few, repeat) -> dict[str, tuple[float, float, float]]:
+def peer_figures(model, trajs, number: int, repeat: int) -> dict[str, Figure]:
+    """Via points against movement_primitives, and predict's conditioning against gmr's."""
     import gmr
     from movement_primitives.promp import ProMP as MpProMP
 
-    out = {}
+    few = max(number // 10, 5)
+    promp = ProMP(model.n_dims, model.n_basis).fit(trajs)
+    vp = ViaPoint.position(0.5, trajs[1][50], noise_var=1e-4)
     mp = MpProMP(promp.n_dims, promp.n_basis)
     g = promp.weight_distribution()
     mp.from_weight_distribution(np.array(g.mean), np.array(g.cov))
@@ -217,23 +221,42 @@ def peer_figures(model, promp, vp, c, few, repeat) -> dict[str, tuple[float, flo
     def theirs():
         return mp.condition_position(vp.value, y_cov=y_cov, t=0.5)
 
-    out["mp condition_position"] = measure(theirs, few, repeat)
     def ours():
         return promp.trajectory(promp.condition([vp]).mean, N_STEPS)
 
     def ours_cov():
         return promp.condition([vp]).cov
 
-    pairs = max(1, min(few, int(0.02 / out["mp condition_position"][0])))  # ~20 ms a side
-    out["x mp / via point"] = paired(ours, theirs, pairs, 3 * repeat)
-    out["x mp / via point + cov"] = paired(ours_cov, theirs, pairs, 3 * repeat)
+    theirs_few = max(2, few // 8)  # about as long a run as ours
     mvn = gmr.MVN(mean=model.mean_, covariance=model.cov_)
     idx = np.arange(model.n_weights, model.dim)
-    out["gmr condition"] = measure(lambda: mvn.condition(idx, c), few, repeat)
+    c = np.zeros(model.n_context)
+    runs = 3 * repeat
+    return {
+        "via point": lambda: measure(ours, few, repeat),
+        "via point + cov": lambda: measure(ours_cov, few, repeat),
+        "mp condition_position": lambda: measure(theirs, theirs_few, repeat),
+        "x mp / via point": lambda: paired(ours, theirs, few, theirs_few, runs),
+        "x mp / via point + cov": lambda: paired(ours_cov, theirs, few, theirs_few, runs),
+        "gmr condition": lambda: measure(lambda: mvn.condition(idx, c), few, repeat),
+    }
+
+
+def run_rows(rows: dict[str, Figure]) -> dict[str, tuple]:
+    """Each figure with the default threads, then with one, and the load average; printed."""
+    out = {}
+    for name, figure in rows.items():
+        default = figure()
+        with threadpool_limits(1):
+            one = figure()
+        load = os.getloadavg()[0]
+        out[name] = (default, one)
+        cells = "".join(fmt(name, v) for v in (*default, *one))
+        print(f"  {name:<24}{cells}  {load:5.1f}", flush=True)
     return out
 
 
-def rank1_table(number: int, repeat: int) -> dict[str, tuple[float, ...]]:
+def rank1_table(number: int, repeat: int) -> dict[str, Figure]:
     d = 142
     rng = np.random.default_rng(1)
     s = rng.standard_normal((d, d))
@@ -256,10 +279,10 @@ def rank1_table(number: int, repeat: int) -> dict[str, tuple[float, ...]]:
         _rank1(s, 1e-9, v)
 
     return {
-        "dgemm k=1 (library)": measure(serial_gemm, number, repeat),
-        "dger (BLAS as is)": measure(dger, number, repeat),
-        "dger in the guard": measure(guarded, number, repeat),
-        "numpy, BLAS-free": measure(numpy_free, number, repeat),
+        "dgemm k=1 (library)": lambda: measure(serial_gemm, number, repeat),
+        "dger (BLAS as is)": lambda: measure(dger, number, repeat),
+        "dger in the guard": lambda: measure(guarded, number, repeat),
+        "numpy, BLAS-free": lambda: measure(numpy_free, number, repeat),
     }
 
 
@@ -289,37 +312,37 @@ def model_bytes(obj, seen=None) -> int:
     return total
 
 
-def fmt(name: str, v: tuple[float, float, float]) -> str:
-    """``median [min-max]``: microseconds, or a ratio for the ``x ...`` entries."""
+def fmt(name: str, v: Stat) -> str:
+    """``median [min-max]``: microseconds, or a ratio for the ``x ...`` entries (20 wide)."""
     if name.startswith("x "):
-        return f"{v[0]:7.1f}x [{v[1]:.1f}-{v[2]:.1f}]"
-    return f"{v[0] * 1e6:8.1f} [{v[1] * 1e6:.1f}-{v[2] * 1e6:.1f}]"
+        return f"{v[0]:6.1f}x [{v[1]:.1f}-{v[2]:.1f}]".rjust(20)
+    lo, mid, hi = (x * 1e6 for x in (v[1], v[0], v[2]))
+    digits = 0 if mid >= 1000 else 1
+    return f"{mid:.{digits}f} [{lo:.{digits}f}-{hi:.{digits}f}]".rjust(20)
 
 
-FLOORS = """floors (preallocated operands, bare numpy, medians):
-  numpy floor    the issue's: Psi @ mu_w, Psi @ K and for the std the batched Psi @ Sigma_dd
-                 (T x N x N per DoF); it leaves out conditioning on the C x C block ([B; K^T]),
-                 the mean itself, the variance reduction and the explained part, and its std
-                 product has twice the flops of the library's
-  library floor  the products the library's cold predict makes: M @ Sigma_c. ([B; K^T]),
-                 Psi @ [K | mu_w], the mean, and for the std Q @ triangles (T x N(N+1)/2 x D)
-                 and G @ L"""
+def summary(r: dict[str, tuple], column: int) -> str:
+    """The paired ratios of one thread setting (0: default, 1: one thread), wall and CPU."""
 
+    def ratio(name: str) -> str:
+        wall, cpu = r[name][column]
+        return f"{wall[0]:.1f}x wall / {cpu[0]:.1f}x cpu"
 
-def summary(r: dict[str, tuple[float, float, float]]) -> str:
-    """The ratios of one column (medians)."""
-    cold = r["cold predict"][0] / r["numpy floor"][0]
-    cold_mean = r["cold mean"][0] / r["numpy floor (mean)"][0]
-    lib = r["cold predict"][0] / r["library floor"][0]
-    lib_mean = r["cold mean"][0] / r["library floor (mean)"][0]
-    via, via_cov = r["x mp / via point"], r["x mp / via point + cov"]
-    gmr = r["gmr condition"][0] / r["predict mean"][0]
+    gmr = r["gmr condition"][column][1][0] / r["predict mean"][column][1][0]
     return (
-        f"cold / numpy floor {cold_mean:.1f}x (mean), {cold:.1f}x (mean + std); cold / library"
-        f" floor {lib_mean:.1f}x, {lib:.1f}x; via point {via[0]:.1f}x [{via[1]:.1f}-{via[2]:.1f}]"
-        f" faster than movement_primitives ({via_cov[0]:.1f}x with the covariance); predict"
-        f" {gmr:.0f}x faster than gmr"
+        f"cold / numpy floor {ratio('x cold / numpy floor')} (mean + std), "
+        f"{ratio('x cold mean / floor')} (mean), {ratio('x rebuilt / numpy floor')} (rebuilt);"
+        f" via point {ratio('x mp / via point')} faster than movement_primitives "
+        f"({ratio('x mp / via point + cov')} with the covariance); predict {gmr:.0f}x faster "
+        "than gmr (cpu)"
     )
+
+
+HEAD = (
+    f"  {'figure':<24}"
+    + "".join(h.rjust(20) for h in ("default wall", "default cpu", "1 thread wall", "1 thread cpu"))
+    + "   load"
+)
 
 
 def main() -> None:
@@ -331,35 +354,30 @@ def main() -> None:
     print(
         f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}, "
         f"{os.cpu_count()} cpus; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}; "
-        f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE')}"
+        f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE')}; load average at start "
+        f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}"
     )
     print(f"BLAS libraries (threads by default): {blas_libs}")
     print(
-        f"times: median [min-max] CPU time (time.process_time) of {repeat} runs, microseconds;"
-        f" ratios (x ...): movement_primitives' time / ours, the two timed back to back in each"
-        f" of {3 * repeat} runs; n_steps = {N_STEPS}"
+        f"times: median [min-max] of {repeat} runs, microseconds per call, wall clock and process"
+        f" CPU (settled: see the module docstring); x ratios: per-run ratios of {3 * repeat} runs"
+        f" with the two sides back to back; load: 1-minute load average after the row;"
+        f" n_steps = {N_STEPS}"
     )
-    print(FLOORS)
-    default_threads = max(n for _, n in blas_libs)
     for config in CONFIGS:
-        default = bench(config, number, repeat, peers=True)
-        with threadpool_limits(1):
-            one = bench(config, number, repeat, peers=True)
-        print(f"(n_dims, n_basis, n_context) = {config}")
-        label = f"default ({default_threads} threads)"
-        head = f"  {'figure':<26}{label:>30}{'1 thread':>30}"
-        print(head)
-        for name in default:
-            print(f"  {name:<26}{fmt(name, default[name]):>30}{fmt(name, one[name]):>30}")
-        for label, r in (("default", default), ("1 thread", one)):
-            print(f"  {label:>9}: {summary(r)}")
-        print()
-    default = rank1_table(number, repeat)
-    with threadpool_limits(1):
-        one = rank1_table(number, repeat)
-    print("rank-1 update of a 142 x 142 scatter (eqs. 18-19)")
-    for name in default:
-        print(f"  {name:<26}{fmt(name, default[name]):>30}{fmt(name, one[name]):>30}")
+        n_dims, n_basis, n_context = config
+        rng = np.random.default_rng(0)
+        trajs, contexts = demos(n_dims, n_context, rng)
+        model = ContextualProMP(n_dims, n_context, n_basis=n_basis).fit(trajs, contexts)
+        print(f"\n(n_dims, n_basis, n_context) = {config}")
+        print(HEAD)
+        r = run_rows(model_figures(model, trajs, contexts, number, repeat))
+        r.update(run_rows(peer_figures(model, trajs, number, repeat)))
+        for column, label in enumerate(("default", "1 thread")):
+            print(f"  {label:>9}: {summary(r, column)}")
+    print("\nrank-1 update of a 142 x 142 scatter (eqs. 18-19)")
+    print(HEAD)
+    run_rows(rank1_table(number, repeat))
     model = ContextualProMP(7, 2, n_basis=20).fit(*demos(7, 2, np.random.default_rng(0)))
     for n_steps in (20, 50, 75, 100, 150, 200, 250, 300, 500):
         d = model.predict(np.zeros(2), n_steps)

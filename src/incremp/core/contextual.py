@@ -98,11 +98,11 @@ class StepTerms:
 
     Attributes:
         psi: ``(T, N)`` basis matrix.
-        table: ``(T * D, C + 1)`` ``[Psi B^T | Psi mu_w]``, row ``t * D + d`` (time-major), with
-            ``B = L^-1 Sigma_cw`` (:attr:`Conditioning.explained`): since ``K = B^T L^-1``, the
-            mean for ``c`` is ``table @ [L^-1 (c - mu_c); 1]`` (eqs. 12 and 16), and the first
-            ``C`` entries of a row are ``g_td L`` (``g_td = (Psi K)_td``), whose squares sum to
-            the variance the context explains (eq. 13).
+        table: ``(C + 1, T * D)`` ``[Psi B^T | Psi mu_w]^T``, column ``t * D + d`` (time-major),
+            with ``B = L^-1 Sigma_cw`` (:attr:`Conditioning.explained`): since ``K = B^T L^-1``,
+            the mean for ``c`` is ``[L^-1 (c - mu_c); 1] @ table`` (eqs. 12 and 16), and the
+            first ``C`` entries of a column are ``g_td L`` (``g_td = (Psi K)_td``), whose
+            squares sum to the variance the context explains (eq. 13). Rows are contiguous.
     """
 
     __slots__ = ("psi", "table", "_std")
@@ -114,7 +114,7 @@ class StepTerms:
     @property
     def base(self) -> NDArray[np.float64]:
         """``(T * D,)`` ``Psi mu_w``, time-major (the mean trajectory at ``c = mu_c``; a view)."""
-        return self.table[:, -1]
+        return self.table[-1]
 
 
 class Conditioning:
@@ -145,9 +145,9 @@ class Conditioning:
         "_steps",
         "_scale",
         "_rows",
-        "_coef",
+        "_ainv",
         "_whiten_t",
-        "_kept_coef",
+        "_kept_coef_t",
         "_both",
         "_table_rows",
         "version",
@@ -174,26 +174,19 @@ class Conditioning:
         self._scale = scale
         self.version = -1  # the accumulator's version it was built from (set by the model)
         self._rows = rows[:, :nw]  # Sigma_cw / scale
-        # from the C x C factors in Python floats, one array: the coefficients of
-        # [K^T; B] = [(Sigma_cc + J)^-1; L^-1] Sigma_cw (scatter units: the scale cancels in K
-        # and is a square root in B), L^-T (true units) for the whitened context
-        # L^-1 (c - mu_c) of the mean, and blockdiag(sqrt(scale) L_s^-T, 1) that maps the kept
-        # scatter table Psi [S_wc | mu_w] to the step table Psi [B^T | mu_w]
-        keep = [
-            [root * inv[k][j] if k < c and j < c else 0.0 for k in range(c + 1)]
-            for j in range(c + 1)
-        ]
-        keep[c][c] = 1.0
+        # from the C x C factors in Python floats, one array: L^-T (true units) for the
+        # whitened context L^-1 (c - mu_c) of the mean, and blockdiag(sqrt(scale) L_s^-1, 1),
+        # which maps the transposed kept scatter table (Psi [S_wc | mu_w])^T to the step table
+        # (Psi [B^T | mu_w])^T
         m = np.array(
-            [x for r in ainv for x in r]
-            + [x * root for r in inv for x in r]
-            + [inv[j][i] / root for i in range(c) for j in range(c)]
-            + [x for r in keep for x in r]
+            [inv[j][i] / root for i in range(c) for j in range(c)]
+            + [x for r in inv for x in ([root * v for v in r] + [0.0])]
+            + [0.0] * c
+            + [1.0]
         )
-        cc = c * c
-        self._coef = m[: 2 * cc].reshape(2 * c, c)
-        self._whiten_t = m[2 * cc : 3 * cc].reshape(c, c)
-        self._kept_coef = m[3 * cc :].reshape(c + 1, c + 1)
+        self._whiten_t = m[: c * c].reshape(c, c)
+        self._kept_coef_t = m[c * c :].reshape(c + 1, c + 1)
+        self._ainv = ainv
         self._both: NDArray | None = None  # [K^T; B; mu_w], on first use
         self._table_rows: NDArray | None = None
         self._moments = moments
@@ -207,8 +200,12 @@ class Conditioning:
         both = self._both
         if both is None:
             c, nw = self._rows.shape
+            _, inv, root = self._factors
+            # [(Sigma_cc + J)^-1; L^-1] in scatter units: the scale cancels in K and is a
+            # square root in B
+            coef = np.array([x for r in self._ainv for x in r] + [x * root for r in inv for x in r])
             both = np.empty((2 * c + 1, nw))
-            np.matmul(self._coef, self._rows, out=both[: 2 * c])
+            np.matmul(coef.reshape(2 * c, c), self._rows, out=both[: 2 * c])
             both[2 * c] = self.mu_w
             self._both = both = readonly(both)
         return both
@@ -246,7 +243,7 @@ class Conditioning:
         """``(T D, C + 1)`` ``Psi [S_wc | mu_w]`` (time-major rows), without a prior.
 
         ``S_wc`` in scatter units (the rows this conditioning was built from); the model keeps
-        it current by rank-1 updates and maps it to the step table with :attr:`_kept_coef`.
+        it current by rank-1 updates and maps it to the step table with ``_kept_coef_t``.
         """
         c, nw = self._rows.shape
         rows = np.empty((c + 1, nw))
@@ -294,7 +291,7 @@ class Conditioning:
 
         ``kept``: the transpose of the model's current ``Psi [S_wc | mu_w]``
         (:meth:`scatter_table`) at ``n_steps``; then the table is
-        ``kept.T @ blockdiag(sqrt(scale) L_s^-T, 1)``, a ``(T D, C + 1) x (C + 1, C + 1)``
+        ``blockdiag(sqrt(scale) L_s^-1, 1) @ kept``, a ``(C + 1, C + 1) x (C + 1, T D)``
         product instead of a ``Psi`` product.
         """
         terms = self._steps.get(n_steps)
@@ -302,7 +299,8 @@ class Conditioning:
             if kept is None:
                 terms = self._make_steps(promp, n_steps)
             else:
-                terms = StepTerms(promp.basis_matrix(n_steps), readonly(kept.T @ self._kept_coef))
+                table = self._kept_coef_t @ kept  # (C + 1, C + 1) x (C + 1, T D)
+                terms = StepTerms(promp.basis_matrix(n_steps), readonly(table))
             self._steps[n_steps] = terms
             if len(self._steps) > STEPS_CACHE:
                 self._steps.popitem(last=False)
@@ -311,7 +309,8 @@ class Conditioning:
     def _make_steps(self, promp: ProMP, n_steps: int) -> StepTerms:
         psi = promp.basis_matrix(n_steps)
         prod = serial_matmul(psi, self._step_rows())  # (T, D (C + 1)), row-major: (t, d, k)
-        return StepTerms(psi, readonly(prod.reshape(-1, self.mu_c.shape[0] + 1)))
+        table = np.ascontiguousarray(prod.reshape(-1, self.mu_c.shape[0] + 1).T)
+        return StepTerms(psi, readonly(table))
 
     def std(
         self, promp: ProMP, terms: StepTerms, scatter_var: NDArray[np.float64] | None = None
@@ -338,9 +337,9 @@ class Conditioning:
                 var = scatter_var.reshape(-1) * self._scale
             else:
                 var = self._first_terms(promp, psi)
-            u = terms.table[:, :-1]  # (T D, C): g_td L
+            u = terms.table[:-1]  # (C, T D): g_td L
             u = u * u
-            var -= u @ _ones(u.shape[1])  # (numpy's sum over a short axis is 10x slower)
+            var -= _ones(u.shape[0]) @ u
             np.maximum(var, 0.0, out=var)
             var += promp.noise_var
             terms._std = readonly(np.sqrt(var, out=var).reshape(psi.shape[0], -1))
@@ -958,11 +957,11 @@ class ContextualProMP:
             np.matmul(c - cond.mu_c, cond._whiten_t, out=c1[:nc])
             c1[nc] = 1.0
             if out is None:
-                mean = (table @ c1).reshape(n_steps, d)
+                mean = (c1 @ table).reshape(n_steps, d)
                 mean.setflags(write=False)
             else:
                 mean = self._check_out(out, (n_steps, d))
-                np.matmul(table, c1, out=mean.reshape(-1))
+                np.matmul(c1, table, out=mean.reshape(-1))
             return mean, c1[:nc]
         b = c.shape[0]
         shape = (b, n_steps, d)
@@ -970,11 +969,11 @@ class ContextualProMP:
         np.matmul(c - cond.mu_c, cond._whiten_t, out=c1[:, :nc])
         c1[:, nc] = 1.0
         if out is None:
-            mean = (c1 @ table.T).reshape(shape)
+            mean = (c1 @ table).reshape(shape)
             mean.setflags(write=False)
         else:
             mean = self._check_out(out, shape)
-            np.matmul(c1, table.T, out=mean.reshape(b, -1))
+            np.matmul(c1, table, out=mean.reshape(b, -1))
         return mean, c1[:, :nc]
 
     def _predict_via(

@@ -123,9 +123,7 @@ def check_model(model: ContextualModel, context: ArrayLike, n_steps: int = 50) -
     """
     if not isinstance(model, ContextualModel):
         missing = [
-            n
-            for n in dir(ContextualModel)
-            if not n.startswith("_") and not hasattr(model, n)
+            n for n in dir(ContextualModel) if not n.startswith("_") and not hasattr(model, n)
         ]
         raise TypeError(f"{type(model).__name__} is not a ContextualModel: missing {missing}")
     c = np.asarray(context, dtype=float)
