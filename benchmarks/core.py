@@ -5,20 +5,23 @@ set: ``PYTHONPATH=src .venv/bin/python benchmarks/core.py`` (``--quick`` for few
 figure is measured with OpenBLAS at its default thread count (one per core) and, right after,
 inside ``threadpoolctl.threadpool_limits(1)``; the row ends with the 1-minute load average when
 it was taken. Every timing reports two clocks, as ``median [min-max]`` over ``repeat`` runs
-(each the mean of ``number`` calls), in microseconds:
+(each the mean of at least ``number`` calls and at least 10 ms), in microseconds:
 
 * ``wall`` (``time.perf_counter``): what a user waits; on a shared machine it also measures the
   other jobs;
-* ``cpu`` (``time.process_time``: all threads of the process). OpenBLAS workers woken by a
-  threaded call (a peer's 140 x 140 product, the 10k-context batch) spin for up to ~0.1 s after
-  it and that spin is CPU time of the process: before every timed run the benchmark waits until
-  no other thread of the process burns CPU (:func:`settle`), so each figure is charged only for
-  the threads it wakes itself. (Without that, a figure taken after a threaded one doubled.)
+* ``cpu`` (``time.thread_time``): CPU time of the calling thread. Not ``time.process_time``:
+  OpenBLAS workers woken by a threaded call (a peer's 140 x 140 product, the 10k-context batch)
+  spin for up to ~0.1 s after it, and that spin is CPU time of the process, which a figure
+  measured next was charged with (the default-threads column doubled). The library's figures
+  here make no threaded BLAS call (every product is below OpenBLAS's threading thresholds), so
+  their calling-thread CPU is all their CPU; for a threaded peer (movement_primitives' and
+  gmr's 140 x 140 products, the 10k batch) it leaves out the workers' share: compare those by
+  wall time.
 
-Ratios are paired: the two sides are timed back to back in each of ``3 * repeat`` runs (each
-side settled first) and the row gives ``median [min-max]`` of the per-run ratios, so that load
-swings between runs cancel: ``x cold / numpy floor`` (lower is better) and ``x mp / via point``
-(higher is better), each by wall and by CPU time.
+Ratios are paired: the two sides are timed back to back in each of ``3 * repeat`` runs and the
+row gives ``median [min-max]`` of the per-run ratios, so that load swings between runs cancel:
+``x cold / numpy floor`` (lower is better) and ``x mp / via point`` (higher is better), each by
+wall and by CPU time.
 
 For each (n_dims, n_basis, n_context) a ContextualProMP is fitted to 30 demonstrations of 100
 steps; then:
@@ -72,31 +75,21 @@ N_STEPS = 100
 Stat = tuple[float, float, float]
 
 
-def settle(max_wait: float = 0.5) -> None:
-    """Wait until no other thread of the process burns CPU (parked OpenBLAS workers).
-
-    Polls 5 ms sleeps until the CPU time of the other threads grows by less than 0.2 ms in one;
-    at most ``max_wait`` seconds.
-    """
-    end = time.perf_counter() + max_wait
-    while time.perf_counter() < end:
-        p0, t0 = time.process_time(), time.thread_time()
-        time.sleep(0.005)
-        if (time.process_time() - p0) - (time.thread_time() - t0) < 2e-4:
-            return
+def calls(fn: Callable[[], object], number: int, span: float = 0.01) -> int:
+    """At least ``number`` calls, and enough for a run of about ``span`` seconds."""
+    t0 = time.perf_counter()
+    for _ in range(3):
+        fn()
+    per_call = max((time.perf_counter() - t0) / 3, 1e-9)
+    return max(number, int(span / per_call) + 1)
 
 
 def timed(fn: Callable[[], object], number: int) -> tuple[float, float]:
-    """``(wall, cpu)`` seconds per call of ``number`` calls, after :func:`settle`.
-
-    Two untimed calls after settling warm the caches the sleep let other processes take.
-    """
-    settle()
-    fn(), fn()
-    w0, c0 = time.perf_counter(), time.process_time()
+    """``(wall, cpu)`` seconds per call of ``number`` calls; cpu is the calling thread's."""
+    w0, c0 = time.perf_counter(), time.thread_time()
     for _ in range(number):
         fn()
-    return (time.perf_counter() - w0) / number, (time.process_time() - c0) / number
+    return (time.perf_counter() - w0) / number, (time.thread_time() - c0) / number
 
 
 def spread(values: list[float]) -> Stat:
@@ -105,7 +98,7 @@ def spread(values: list[float]) -> Stat:
 
 def measure(fn: Callable[[], object], number: int, repeat: int) -> tuple[Stat, Stat]:
     """``(wall, cpu)``, each ``(median, min, max)`` seconds per call over ``repeat`` runs."""
-    fn()  # warm up
+    number = calls(fn, number)  # (also the warm-up)
     runs = [timed(fn, number) for _ in range(repeat)]
     return spread([w for w, _ in runs]), spread([c for _, c in runs])
 
@@ -117,7 +110,7 @@ def paired(
 
     ``na`` / ``nb`` calls a side per run. Pairing cancels most of the load swings that move both.
     """
-    a(), b()
+    na, nb = calls(a, na), calls(b, nb)
     walls, cpus = [], []
     for _ in range(repeat):
         wa, ca = timed(a, na)
@@ -359,8 +352,8 @@ def main() -> None:
     )
     print(f"BLAS libraries (threads by default): {blas_libs}")
     print(
-        f"times: median [min-max] of {repeat} runs, microseconds per call, wall clock and process"
-        f" CPU (settled: see the module docstring); x ratios: per-run ratios of {3 * repeat} runs"
+        f"times: median [min-max] of {repeat} runs, microseconds per call, wall clock and CPU of"
+        f" the calling thread (module docstring); x ratios: per-run ratios of {3 * repeat} runs"
         f" with the two sides back to back; load: 1-minute load average after the row;"
         f" n_steps = {N_STEPS}"
     )
