@@ -742,19 +742,19 @@ class ContextualProMP:
         rg.update(x, checked=True)
         rt, v = k[3], k[4]  # rt = R^T, (C + 1, T D)
         p = self.promp.basis_matrix(k[2]) @ delta[:nw].reshape(self.n_dims, self.n_basis).T
-        flat = p.reshape(-1)
         a = n_old / (n_old + 1.0)
+        coef = np.empty(nc + 1)  # [a delta_c; 1 / (n + 1)]
+        np.multiply(delta[nw:], a, out=coef[:nc])
+        coef[nc] = 1.0 / (n_old + 1.0)
         if lam != 1.0:
-            rt[:nc] *= lam
-        rt[:nc] += np.multiply.outer(a * delta[nw:], flat)
-        rt[nc] += flat / (n_old + 1.0)
+            rt = rt * np.array([lam] * nc + [1.0])[:, None]
+        # new arrays, then a new list: a prediction running meanwhile keeps a consistent state
+        rt = rt + np.multiply.outer(coef, p.reshape(-1))
         if v is not None:
-            if lam != 1.0:
-                v *= lam
             p *= p
             p *= a
-            v += p
-        k[1] = rg.version
+            v = (v * lam if lam != 1.0 else v) + p
+        self._kept = [rg, rg.version, k[2], rt, v]
 
     def _kept_table(self, cond: Conditioning, n_steps: int) -> NDArray[np.float64] | None:
         """The kept ``R^T`` at ``n_steps``, made from ``cond`` if missing (None with a prior).
