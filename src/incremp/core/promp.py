@@ -402,12 +402,50 @@ def _observe(mean, cov, obs, y, noise, evidence):
         )
     new_mean = alpha.T @ hs
     new_mean += mean
+    if not evidence:
+        return new_mean, _posterior_cov(cov, hs, chol), None
+    logdet = 2.0 * sum(math.log(v) for v in np.diag(chol).tolist())
+    quad = np.sum(resid.T * alpha, axis=0)
+    log_ev = -0.5 * (quad + logdet + m * math.log(2.0 * math.pi))
+    return (
+        new_mean,
+        _posterior_cov(cov, hs, chol),
+        float(log_ev) if np.ndim(log_ev) == 0 else log_ev,
+    )
+
+
+def _observe_shared(mean, cov, psi, y, noise):
+    """:func:`_observe` for one via point of every DoF (``H = I_D (x) psi^T``), one mean.
+
+    The same algebra in fewer numpy calls: ``H cov`` is ``psi @ cov`` per DoF block (one
+    batched product), ``G = (H cov) H^T`` and ``H mean`` likewise.
+    """
+    n_dims, n = y.shape[0], psi.shape[0]
+    hs = psi @ cov.reshape(n_dims, n, -1)  # (D, d), contiguous
+    gram = hs.reshape(n_dims, n_dims, n) @ psi  # (D, D), contiguous
+    diag = gram.reshape(-1)[:: n_dims + 1]
+    diag += noise
+    diag += 1e-12 * max(float(gram.trace()) / n_dims, 0.0)
+    resid = y - mean.reshape(n_dims, n) @ psi
+    chol, alpha, info = _posv(gram, resid, lower=1, overwrite_a=1, overwrite_b=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(
+            "the via points are contradictory or redundant with zero noise (H Sigma H^T + "
+            "diag(noise) is singular): give them a noise_var > 0"
+        )
+    new_mean = alpha @ hs
+    new_mean += mean
+    return new_mean, _posterior_cov(cov, hs, chol)
+
+
+def _posterior_cov(cov, hs, chol) -> Callable[[], NDArray[np.float64]]:
+    """The lazy ``cov - (H cov)^T G^-1 H cov`` from ``hs = H cov`` and ``G``'s factor."""
 
     def posterior_cov() -> NDArray[np.float64]:
         # L^-1 H cov (dtrtrs reads only L: dposv leaves G's upper half in ``chol``), so that
         # cov - b^T b = cov - (H cov)^T G^-1 H cov
         b, _ = scipy.linalg.lapack.dtrtrs(chol, hs, lower=1)
-        if m * cov.shape[0] ** 2 <= GEMM_SERIAL_MAX:
+        if hs.shape[0] * cov.shape[0] ** 2 <= GEMM_SERIAL_MAX:
             out = b.T @ b
         else:
             with single_threaded():
@@ -415,12 +453,7 @@ def _observe(mean, cov, obs, y, noise, evidence):
         np.subtract(cov, out, out=out)
         return symmetrize(out)
 
-    if not evidence:
-        return new_mean, _once(posterior_cov), None
-    logdet = 2.0 * sum(math.log(v) for v in np.diag(chol).tolist())
-    quad = np.sum(resid.T * alpha, axis=0)
-    log_ev = -0.5 * (quad + logdet + m * math.log(2.0 * math.pi))
-    return new_mean, _once(posterior_cov), float(log_ev) if np.ndim(log_ev) == 0 else log_ev
+    return _once(posterior_cov)
 
 
 _posv = scipy.linalg.lapack.dposv
@@ -967,6 +1000,13 @@ class ProMP:
             raise ShapeError(
                 f"weights must be a Gaussian of dimension {self.n_weights}, got {g.dim}"
             )
-        obs = via_point_blocks(self.basis, self.n_dims, list(via_points))
+        vps = list(via_points)
+        if len(vps) == 1:  # one via point of every DoF: the short path
+            vp = vps[0]
+            if isinstance(vp, ViaPoint) and vp.dims is None and vp.value.shape[0] == self.n_dims:
+                psi = self.basis.at(vp.phase, vp.derivative)
+                mean, cov_fn = _observe_shared(g.mean, g.cov, psi, vp.value, vp.noise_var)
+                return Gaussian.trusted(mean, cov_fn)
+        obs = via_point_blocks(self.basis, self.n_dims, vps)
         mean, cov_fn, _ = observe_blocks(np.asarray(g.mean), np.asarray(g.cov), obs)
         return Gaussian.trusted(mean, cov_fn)
