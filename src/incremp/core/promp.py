@@ -442,9 +442,12 @@ def _posterior_cov(cov, hs, chol) -> Callable[[], NDArray[np.float64]]:
     """The lazy ``cov - (H cov)^T G^-1 H cov`` from ``hs = H cov`` and ``G``'s factor."""
 
     def posterior_cov() -> NDArray[np.float64]:
-        # L^-1 H cov (dtrtrs reads only L: dposv leaves G's upper half in ``chol``), so that
-        # cov - b^T b = cov - (H cov)^T G^-1 H cov
-        b, _ = scipy.linalg.lapack.dtrtrs(chol, hs, lower=1)
+        # L^-1 H cov, so that cov - b^T b = cov - (H cov)^T G^-1 H cov. dtrtri inverts the
+        # m x m factor in place of its lower half (dposv left G's upper half in ``chol``, hence
+        # the tril); not dtrtrs on the (m, d) right side, which OpenBLAS splits over its threads
+        # (4-8 ms instead of 0.1 ms on a busy machine, measured)
+        inv, _ = scipy.linalg.lapack.dtrtri(chol, lower=1)
+        b = np.tril(inv) @ hs
         if hs.shape[0] * cov.shape[0] ** 2 <= GEMM_SERIAL_MAX:
             out = b.T @ b
         else:
