@@ -220,10 +220,14 @@ def test_basis_at_equals_the_basis_matrix(n_basis, width_per_spacing, z, derivat
     from incremp.core.basis import NormalizedGaussianBasis
 
     basis = NormalizedGaussianBasis(n_basis, width_per_spacing / max(n_basis - 1, 1))
-    ref = basis.derivative([z])[0] if derivative else basis.matrix([z])[0]
+    psi = basis.matrix([z])[0]
+    ref = basis.derivative([z])[0] if derivative else psi
     got = basis.at(z, derivative)
     assert np.all(np.isfinite(got))
-    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * (np.abs(ref).max() + 1e-300))
+    # the derivative psi_n (a_n - sum_m psi_m a_m) cancels: rounding is relative to its terms
+    terms = np.abs(psi * (z - basis.centers)).max() / basis.width**2 if derivative else 0.0
+    scale = np.abs(ref).max() + terms + 1e-300
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * scale)
 
 
 @SETTINGS
