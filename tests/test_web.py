@@ -517,6 +517,50 @@ def test_anything_raised_while_teaching_ends_only_that_context(store_path):
         client.close()
 
 
+class FailsOnceTaught(ParticleScene):
+    """While ``failing``, drawing any band of a model that holds a demonstration raises."""
+
+    failing = True
+
+    def bands(self, model, context):
+        if self.failing and model.n_samples_ >= 1:
+            raise FloatingPointError("overflow encountered in predict")
+        return super().bands(model, context)
+
+
+def test_a_failure_after_the_commit_or_an_undo_does_not_end_the_teaching_thread(store_path):
+    """Drawing the update (or the undo) runs after the store committed: it may fail, the thread
+    must live on, and what was committed stays committed."""
+    scene = FailsOnceTaught(SHORT)
+    manager = TeachingManager(scene, store_path, track_speed=0.0)
+    with ServerThread(create_app(manager)) as srv:
+        client = Client(srv)
+        client.send({"type": "run", "context": CONTEXT})
+        client.until_status(waiting_for="decision")
+        client.send({"type": "accept"})
+        message = client.error()["message"]
+        assert "FloatingPointError" in message and "taught and stored" in message
+        client.until_status(waiting_for="context")
+        assert manager.running and manager.model.n_samples_ == 1
+        with open_store(store_path) as store:
+            assert store.model(manager.recorder.name).n_samples_ == 1  # committed
+        scene.failing = False
+        client.send({"type": "run", "context": [1.0, 1.0]})  # the thread takes the next one
+        client.until_status(waiting_for="decision")
+        client.send({"type": "accept"})
+        assert client.until(lambda m: m["type"] == "update")["n_samples"] == 2
+        client.until_status(waiting_for="context")
+        scene.failing = True
+        client.send({"type": "undo"})
+        message = client.error()["message"]
+        assert "FloatingPointError" in message and "undo is stored" in message
+        client.until_status(waiting_for="context")
+        assert manager.running and manager.model.n_samples_ == 1  # the model follows the store
+        with open_store(store_path) as store:
+            assert store.model(manager.recorder.name).n_samples_ == 1
+        client.close()
+
+
 def test_the_app_reads_model_and_head_in_one_transaction(store_path, monkeypatch):
     """The model is paired with the head it was read with (no separate store.model/head reads)."""
     from incremp.store.skills import SkillStore

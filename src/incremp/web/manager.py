@@ -31,6 +31,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,10 +40,13 @@ from incremp.core.model import ContextualModel
 from incremp.errors import IncrempError, MotionStopped, StoreError
 from incremp.teaching.protocols import CommandProfile, Execution, Observation, Teacher, Trajectory
 from incremp.teaching.refinement import Iteration
-from incremp.teaching.session import ResumePoint, TeachingSession
+from incremp.teaching.session import ContextRecord, ResumePoint, TeachingSession
 from incremp.web.protocol import ROBOT_COMMANDS, ClientMessage
 from incremp.web.scenes import Scene, rounded
 from incremp.web.teacher import BrowserTeacher, Stopped
+
+if TYPE_CHECKING:
+    from incremp.store.skills import Snapshot
 
 log = logging.getLogger(__name__)
 
@@ -507,9 +511,17 @@ class TeachingManager:
             self._end_context(f"teaching this context stopped: {type(exc).__name__}: {exc} "
                               "(its iterations so far are in the store; choose a context to go on)")
             return
-        new, c = session.model, record.context
         with self._lock:
             self._active = None
+        try:
+            self._announce_update(session.model, record)
+        except Exception as exc:  # the update is committed; only telling the page failed
+            log.exception("announcing the update of context %s failed", context)
+            self.publish({"type": "error", "message": "the context was taught and stored, but "
+                          f"showing it failed: {type(exc).__name__}: {exc}"})
+
+    def _announce_update(self, new: ContextualModel, record: ContextRecord) -> None:
+        c = record.context
         self._refresh_info()
         scene = self.scene
         self._remember({
@@ -583,6 +595,15 @@ class TeachingManager:
         except (StoreError, IncrempError) as exc:
             self._reply(cmd, str(exc))
             return
+        try:
+            self._after_undo(name, snap)
+        except Exception as exc:  # the undo is committed; reload the model, tell the page
+            log.exception("taking the undo of skill %s in failed", name)
+            self._reload()
+            self.publish({"type": "error", "message": "the undo is stored, but showing it "
+                          f"failed: {type(exc).__name__}: {exc}"})
+
+    def _after_undo(self, name: str, snap: Snapshot) -> None:
         model, head = self.store.model_and_head(name)
         with self._lock:
             self.session.model = model
