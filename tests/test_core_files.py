@@ -222,3 +222,51 @@ def test_fuzzed_model_files_load_or_raise_model_file_error(
             continue
         assert model.is_fitted or model.n_samples_ == 0  # a file that loads is a usable model
     os.unlink(path)
+
+
+def test_a_damaged_npy_header_inside_an_entry_is_a_model_file_error(tmp_path):
+    """The zip is intact (CRCs valid): numpy's header parser raises TokenError/SyntaxError."""
+    entries, _ = model_entries(small_model())
+    buf = io.BytesIO()
+    np.save(buf, entries["data_mean"])
+    raw = buf.getvalue()
+    for damaged in (raw[:10] + b"{'descr': '<f8', 'shape': (3," + raw[60:],  # TokenError
+                    raw[:10] + b"{'descr': '<f8' 'shape': )}" + raw[60:]):  # SyntaxError
+        path = write_npz(tmp_path / "d.npz", {**entries, "data_mean": damaged})
+        with pytest.raises(ModelFileError, match="not a readable incremp model file"):
+            ContextualProMP.load(path)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    which=st.integers(0, 1),
+    entry=st.floats(0, 1),
+    in_header=st.booleans(),
+    edits=st.lists(  # any byte, or the header's own punctuation
+        st.tuples(st.floats(0, 1), st.integers(0, 255) | st.sampled_from(list(b"(){},:'\" 0"))),
+        min_size=1, max_size=8,
+    ),
+    cut=st.one_of(st.none(), st.floats(0, 1)),
+)
+def test_fuzzed_entries_of_an_intact_zip_load_or_raise_model_file_error(
+    valid_files, tmp_path_factory, which, entry, in_header, edits, cut
+):
+    """Edits inside one ``.npy`` entry, re-zipped with valid CRCs (byte edits of the zip itself
+    mostly stop at its CRC check), reach numpy's header parser and the model's own checks."""
+    with zipfile.ZipFile(io.BytesIO(valid_files[which])) as zf:
+        entries = {i.filename[:-4]: zf.read(i) for i in zf.infolist()}
+    name = sorted(entries)[int(entry * (len(entries) - 1))]
+    data = bytearray(entries[name])
+    span = min(len(data), 128) if in_header else len(data)  # the .npy header, or anywhere
+    for where, byte in edits:
+        data[int(where * (span - 1))] = byte
+    if cut is not None:
+        data = data[: int(cut * len(data))]
+    path = write_npz(tmp_path_factory.mktemp("fuzz") / "f.npz", {**entries, name: bytes(data)})
+    for cls in (ContextualProMP, ContextualMixture):
+        try:
+            model = cls.load(path)
+        except ModelFileError:
+            continue
+        assert model.is_fitted or model.n_samples_ == 0
+    os.unlink(path)

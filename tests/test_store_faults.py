@@ -189,6 +189,29 @@ def test_a_damaged_npy_header_is_a_store_error(taught_file):
             store.model("reach")
 
 
+def test_an_export_with_a_damaged_npy_header_is_refused_clearly(taught_file, tmp_path, capsys):
+    """An intact zip whose member's .npy header is damaged: numpy raises TokenError/SyntaxError."""
+    import zipfile
+
+    from incremp.store.export import export_npz
+
+    with open_store(taught_file) as store:
+        export_npz(store, "reach", tmp_path / "skill.npz")
+    with zipfile.ZipFile(tmp_path / "skill.npz") as zf:
+        entries = {i.filename: zf.read(i) for i in zf.infolist()}
+    for k, (name, cut) in enumerate([("data_mean.npy", b"(3,"), ("data_mean.npy", b")}")]):
+        raw = entries[name]
+        damaged = raw[:10] + b"{'descr': '<f8', 'shape': " + cut + raw[60:]
+        path = tmp_path / f"damaged{k}.npz"
+        with zipfile.ZipFile(path, "w") as zf:
+            for n, data in entries.items():
+                zf.writestr(n, damaged if n == name else data)
+        assert main(["skills", "import", "--store", str(tmp_path / "in.db"), "--no-progress",
+                     str(path)]) != 0
+        err = capsys.readouterr().err
+        assert "damaged or truncated npz" in err and "internal error" not in err, err
+
+
 # -- SQLite failures, by error name ---------------------------------------------------------
 
 

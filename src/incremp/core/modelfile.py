@@ -24,6 +24,7 @@ import json
 import math
 import os
 import tempfile
+import tokenize
 import zipfile
 import zlib
 from collections.abc import Callable, Mapping
@@ -180,6 +181,8 @@ def read(
         RuntimeError,
         OverflowError,
         TypeError,
+        SyntaxError,  # a damaged .npy header (numpy parses it with ast/tokenize)
+        tokenize.TokenError,
     ) as err:
         raise ModelFileError(f"{path} is not a readable incremp model file ({err})") from err
 

@@ -39,6 +39,7 @@ import math
 import os
 import shutil
 import tempfile
+import tokenize
 import unicodedata
 import zipfile
 from collections.abc import Callable
@@ -533,7 +534,8 @@ def check_import_file(file: str | Path) -> None:
     try:
         _check_bounded(file)
         _check_kind(file)
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, SyntaxError,
+            tokenize.TokenError) as exc:  # the last two: a damaged .npy header
         if isinstance(exc, ModelFileError):
             raise
         raise ModelFileError(
