@@ -209,6 +209,35 @@ def test_tasks_never_import_teachers():
     assert not bad, bad
 
 
+def _any_typed_models_and_tasks():
+    """``module:line name`` of every argument or annotated field named like a model or a task
+    typed ``Any`` in teaching, web and store (issue 12: they use ContextualModel and Task)."""
+    def named(name: str) -> bool:
+        return name in ("model", "task") or name.endswith(("_model", "_task"))
+
+    def is_any(annotation) -> bool:
+        return annotation is not None and "Any" in ast.unparse(annotation).split("|")[0].strip()
+
+    for module, path in MODULES.items():
+        if _room(module) not in ("teaching", "web", "store"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                args = node.args.posonlyargs + node.args.args + node.args.kwonlyargs
+                for a in args:
+                    if named(a.arg) and is_any(a.annotation):
+                        yield f"{module}:{a.lineno} {a.arg}"
+            elif isinstance(node, ast.AnnAssign):
+                target = ast.unparse(node.target).rpartition(".")[2]
+                if named(target) and is_any(node.annotation):
+                    yield f"{module}:{node.lineno} {target}"
+
+
+def test_models_and_tasks_are_never_typed_any_in_teaching_web_and_store():
+    bad = list(_any_typed_models_and_tasks())
+    assert not bad, f"typed Any (use ContextualModel / Task): {bad}"
+
+
 def _exception_classes():
     """(module, class) of every exception class defined in the source (by its bases' names)."""
     import incremp.errors as errors
@@ -231,7 +260,6 @@ def test_every_error_class_lives_in_incremp_errors():
         for module, name in _exception_classes()
         if module != "incremp.errors"
         and not name.startswith("_")  # private control flow inside one module
-        and module != "incremp.teaching.safety"  # the franka engineer moves these (issue 14)
         and getattr(errors, name, None) is None
     ]
     assert not outside, f"error classes outside incremp.errors: {outside}"

@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from incremp.teaching.protocols import Execution, Score, Trajectory
+from incremp.core.model import ContextualModel
+from incremp.teaching.protocols import Execution, Robot, Score, Task, Trajectory
 
 
 @dataclass(frozen=True)
@@ -43,8 +44,8 @@ class Evaluation:
     success_test: str
     desired: NDArray[np.float64]
     execution: Execution
-    robot: Any = field(repr=False, compare=False)
-    task: Any = field(repr=False, compare=False)
+    robot: Robot = field(repr=False, compare=False)
+    task: Task = field(repr=False, compare=False)
 
     def as_dict(self) -> dict[str, Any]:
         """A JSON-able summary."""
@@ -70,7 +71,7 @@ def scenario(scene: str):
     return s.robot, s.task, s.n_steps
 
 
-def success_test(scene: str, task: Any) -> str:
+def success_test(scene: str, task: Task) -> str:
     """The task's success test in words, from the task's own parameters."""
     if scene == "ladder":
         return (
@@ -87,7 +88,7 @@ def success_test(scene: str, task: Any) -> str:
     return doc or str(getattr(task, "name", type(task).__name__))
 
 
-def evaluate(model: Any, skill: str, scene: str, context) -> Evaluation:
+def evaluate(model: ContextualModel, skill: str, scene: str, context) -> Evaluation:
     """Track ``model``'s mean for ``context`` once on the scene's robot and score it.
 
     Raises:

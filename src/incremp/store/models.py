@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from incremp.core.model import ContextualModel
 from incremp.errors import StoreError, UnknownNameError
@@ -152,8 +153,12 @@ def _header_difference(a: Any, b: Any) -> float:
 
 
 def merged(
-    name: str, header: dict[str, Any], arrays: dict[str, np.ndarray], weights: Any, context: Any
-) -> Any:
+    name: str,
+    header: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+    weights: ArrayLike,
+    context: ArrayLike,
+) -> ContextualModel:
     """The model of state ``(header, arrays)`` plus one demonstration ``[w; c]``, by statistics.
 
     Two writers taught the same head; the first one's update is the store's head, the second

@@ -32,6 +32,7 @@ from incremp.core.model import ContextualModel
 from incremp.errors import StoreError
 from incremp.store import models
 from incremp.store.skills import SkillStore
+from incremp.teaching.protocols import Score, Task
 
 log = logging.getLogger(__name__)
 
@@ -103,7 +104,7 @@ class StoreRecorder:
         settings: dict[str, Any] | None = None,
         if_exists: str = "continue",
         merge: bool = False,
-        task: Any = None,
+        task: Task | None = None,
     ):
         self.merge = bool(merge)
         self.task = task
@@ -208,7 +209,7 @@ class StoreRecorder:
             self.demonstration_id, iteration, alpha=self.alpha, score=self.score(context, iteration)
         )
 
-    def score(self, context, iteration) -> Any:
+    def score(self, context, iteration) -> Score | None:
         """The task's :class:`~incremp.teaching.protocols.Score` of the iteration's tracked run.
 
         ``None`` without a task, or if the task could not score the run (logged).
@@ -316,7 +317,7 @@ class StoreRecorder:
         return f"StoreRecorder({str(self.store.path)!r}, {self.name!r}, head={self.head_id})"
 
 
-def _become(model: Any, other: Any) -> None:
+def _become(model: ContextualModel, other: ContextualModel) -> None:
     """Make ``model`` (the object the session is about to adopt) hold ``other``'s state."""
     if type(model) is not type(other):
         raise StoreError(f"cannot merge a {type(other).__name__} into a {type(model).__name__}")
@@ -336,7 +337,7 @@ def recorder_for(
     settings: dict[str, Any] | None = None,
     if_exists: str = "new",
     merge: bool = False,
-    task: Any = None,
+    task: Task | None = None,
 ) -> StoreRecorder | None:
     """A :class:`StoreRecorder` for an experiment's ``--store PATH``, or ``None`` without one.
 
