@@ -169,3 +169,12 @@ def test_a_users_mjcf_is_taught_to_reach_points_inside_its_bounds():
     assert final.success and final.value <= sc.task.radius
     with pytest.raises(ContextOutOfBoundsError, match=r"z in \[0.1, 0.35\] m"):
         session.teach([0.5, 0.0, 0.9])
+
+
+def test_the_cli_draws_its_bar_like_every_long_command(capsys):
+    """``--progress`` / ``--no-progress``; by default a bar only on a terminal (not a pipe)."""
+    from incremp.cli import main
+
+    for flags, drawn in (([], False), (["--progress"], True), (["--no-progress"], False)):
+        assert main(["suite", "particle", "--contexts", "1", *flags]) == 0
+        assert ("particle contexts" in capsys.readouterr().err) is drawn, flags

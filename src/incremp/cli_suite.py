@@ -16,6 +16,7 @@ import sys
 import numpy as np
 
 from incremp import suite
+from incremp.progress import add_argument as progress_flags
 from incremp.progress import progress
 from incremp.tasks.golf import GolfTask
 from incremp.teaching.session import TeachingSession
@@ -37,7 +38,7 @@ def add_parser(sub) -> None:
     p.add_argument("--max-iterations", type=int, default=8,
                    help="refinement replays per context at most (default: 8)")
     p.add_argument("--store", default=None, help="record everything in this skill store file")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    progress_flags(p)
     p.set_defaults(func=_run)
 
 
@@ -74,7 +75,7 @@ def _run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng([args.seed, 2])
     contexts = rng.uniform(bounds[:, 0], bounds[:, 1], size=(args.contexts, bounds.shape[0]))
     try:
-        for c in progress(contexts, desc=f"{args.name} contexts", enabled=not args.no_progress):
+        for c in progress(contexts, desc=f"{args.name} contexts", enabled=args.progress):
             if isinstance(task, GolfTask):  # the hole of the scene is the context
                 task.place_hole(robot, c)
             record = session.teach(c)
