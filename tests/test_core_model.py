@@ -51,6 +51,34 @@ def test_both_models_pass_check_model(kind):
     check_model(taught(kind, n=0)[0], np.zeros(2))  # the prior alone
 
 
+def test_trajectory_prior_is_the_weight_marginal_of_the_taught_demonstrations():
+    """p(tau) (eqs. 7-9) without a prior: mean Phi mean(w_i), cov Phi cov(w_i) Phi^T + sigma^2."""
+    model, trajs, _ = taught("promp", prior=False)
+    w = np.array([model.promp.weights(t) for t in trajs])
+    dist = model.trajectory_prior(Z.size)
+    np.testing.assert_allclose(dist.mean, model.promp.trajectory(w.mean(axis=0), Z.size),
+                               rtol=1e-9, atol=1e-12)
+    var = np.array([np.var([model.promp.trajectory(wi, Z.size) for wi in w], axis=0, ddof=1)])
+    np.testing.assert_allclose(dist.std**2, var[0] + model.noise_var, rtol=1e-7, atol=1e-12)
+
+
+def test_a_mixtures_trajectory_prior_has_one_part_per_component():
+    tau = np.column_stack([Z, Z])
+    mix = ContextualMixture(2, 2, n_basis=8, mode_distance=0.2).fit(  # not affine in c
+        [tau, tau + 0.01, tau + 0.02, -tau, -tau],
+        [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [0.5, 0.5], [1.5, 1.5]],
+    )
+    assert mix.n_components_ == 2
+    dist = mix.trajectory_prior(Z.size)
+    np.testing.assert_allclose(dist.posteriors, mix.priors_)
+    big = int(np.argmax(mix.priors_))
+    single = mix.component(big).trajectory_prior(Z.size)
+    np.testing.assert_allclose(dist.mean, single.mean)
+    np.testing.assert_allclose(dist.mean, tau + 0.01, atol=0.02)  # the three-demo mode
+    fresh = ContextualMixture.with_prior(2, 2, n_basis=8, weight_std=1.0)
+    assert fresh.trajectory_prior(Z.size).n_components == 1  # the prior alone
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_via_points_are_met_by_both(kind):
     model, _, cs = taught(kind)

@@ -238,6 +238,20 @@ def test_models_and_tasks_are_never_typed_any_in_teaching_web_and_store():
     assert not bad, f"typed Any (use ContextualModel / Task): {bad}"
 
 
+def test_no_model_math_outside_the_core():
+    """Issue 12: p(tau) was computed from ``mean_[:nw]`` in the console and an experiment; the
+    joint moments ``mean_`` / ``cov_`` (which a mixture does not have) are read only in the core
+    (``trajectory_prior``, ``predict``, ``predict_weights``)."""
+    bad = []
+    for module, path in MODULES.items():
+        if _room(module) == "core":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Attribute) and node.attr in ("mean_", "cov_"):
+                bad.append(f"{module}:{node.lineno} {ast.unparse(node)}")
+    assert not bad, bad
+
+
 def _exception_classes():
     """(module, class) of every exception class defined in the source (by its bases' names)."""
     import incremp.errors as errors

@@ -25,7 +25,7 @@ from incremp.errors import StoreError
 from incremp.robots.particle import ParticleParams
 from incremp.store import open_store
 from incremp.store.models import state_difference, state_of
-from incremp.teaching.protocols import Observation
+from incremp.teaching.protocols import Observation, Trajectory
 from incremp.web.app import create_app
 from incremp.web.manager import TeachingManager
 from incremp.web.protocol import MAX_MESSAGE_CHARS, ProtocolError, parse_message
@@ -559,6 +559,29 @@ def test_a_failure_after_the_commit_or_an_undo_does_not_end_the_teaching_thread(
         with open_store(store_path) as store:
             assert store.model(manager.recorder.name).n_samples_ == 1
         client.close()
+
+
+def test_a_mixture_skill_is_taught_in_the_console_like_a_single_gaussian(store_path):
+    """The obstacle experiment's mixtures are particle skills; the console draws p(tau) of any
+    ContextualModel (a mixture has no mean_/cov_ of one Gaussian: the page used to fail)."""
+    from incremp import suite
+
+    robot = short_scene().robot
+    zero = np.column_stack([robot.x(), np.zeros(robot.n_steps)])
+    model = suite.make_model("obstacle", Trajectory(zero, robot.dt), kind="mixture")
+    with open_store(store_path) as store:
+        store.create_skill("mix", model, robot="particle")
+    manager = make_manager(store_path, skill="mix")
+    with ServerThread(create_app(manager)) as srv:
+        client = Client(srv)
+        client.send({"type": "run", "context": CONTEXT})
+        client.until_status(waiting_for="decision")
+        client.send({"type": "accept"})
+        update = client.until(lambda m: m["type"] == "update")
+        n_steps = short_scene().robot.n_steps
+        assert update["n_samples"] == 1 and len(update["prior"]["mean"]) == n_steps
+        client.close()
+    assert type(manager.model).__name__ == "ContextualMixture"
 
 
 def test_the_app_reads_model_and_head_in_one_transaction(store_path, monkeypatch):

@@ -848,6 +848,15 @@ class ContextualProMP:
             raise ShapeError("out must be C-contiguous and writable")
         return out
 
+    def trajectory_prior(self, n_steps: int = 100) -> TrajectoryDistribution:
+        """``p(tau)`` (eqs. 7-9) of the weight marginal ``N(mu_w, Sigma_ww)`` of eq. 10."""
+        self.require_fitted()
+        nw = self.n_weights
+        mean, cov = self.mean_, self.cov_
+        return TrajectoryDistribution(
+            self.promp.basis_matrix(int(n_steps)), mean[:nw], cov[:nw, :nw], self.noise_var
+        )
+
     def predict_weights(self, context: ArrayLike) -> Gaussian:
         """``p(w | c) = N(mu_w|c, Sigma_w|c)`` of eqs. 12-13 for one ``(n_context,)`` context."""
         c = self._context(context)

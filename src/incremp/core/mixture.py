@@ -1018,6 +1018,16 @@ class ContextualMixture:
     def _models(self) -> list[ContextualProMP]:
         return [c.model for c in self._components] or [self._template]
 
+    def trajectory_prior(self, n_steps: int = 100) -> MixturePrediction:
+        """``p(tau) = sum_k pi_k p(tau | k)``: each component's weight marginal (eqs. 7-9).
+
+        ``mean``/``std`` are those of the largest component (as in :meth:`predict`); without
+        demonstrations, the prior's.
+        """
+        models = self._models()
+        priors = self.priors_ if self._components else np.ones(1)
+        return MixturePrediction(priors, [m.trajectory_prior(n_steps) for m in models])
+
     def responsibilities(self, context: ArrayLike) -> NDArray[np.float64]:
         """``p(k | c)``: ``(K,)`` for one ``(n_context,)`` context, ``(B, K)`` for a batch."""
         c = self._context(context, batch=True)

@@ -78,6 +78,10 @@ class ContextualModel(Protocol):
         """``p(tau | c)`` (eqs. 11-17), optionally also conditioned on via points."""
         ...
 
+    def trajectory_prior(self, n_steps: int = 100) -> Prediction:
+        """``p(tau)`` (eqs. 7-9): what the model predicts before any context is given."""
+        ...
+
     def predict_weights(self, context: ArrayLike) -> Gaussian:
         """``p(w | c)`` (eqs. 11-13)."""
         ...

@@ -25,7 +25,6 @@ import numpy as np
 
 from incremp import suite
 from incremp.core.contextual import ContextualProMP
-from incremp.core.promp import TrajectoryDistribution
 from incremp.experiments.runner import DEFAULT_EXECUTOR, recording, run_seeds, write_results
 from incremp.robots.particle import Particle
 from incremp.tasks.particle import CONTEXT_RANGE, mse
@@ -62,13 +61,7 @@ def make_model(robot: Particle) -> ContextualProMP:
 def _bands(model: ContextualProMP, n_steps: int, context=None) -> tuple[np.ndarray, np.ndarray]:
     """Mean and std of y under the prior p(tau) (or the posterior p(tau | c))."""
     if context is None:  # p(tau) of eqs. 7-9 under the current joint's weight marginal
-        nw = model.n_weights
-        dist = TrajectoryDistribution(
-            model.promp.basis_matrix(n_steps),
-            model.mean_[:nw],
-            model.cov_[:nw, :nw],
-            model.noise_var,
-        )
+        dist = model.trajectory_prior(n_steps)
     else:
         dist = model.predict(context, n_steps=n_steps)
     return np.asarray(dist.mean)[:, 1], np.asarray(dist.std)[:, 1]

@@ -20,13 +20,5 @@ def rounded(a) -> list:
 
 
 def prior_distribution(model: ContextualModel, n_steps: int):
-    """``p(tau)``: the model's weight marginal mapped to trajectories (eqs. 7-9)."""
-    marginal = getattr(model, "marginal", None)
-    if callable(marginal):
-        return marginal(n_steps)
-    from incremp.core.promp import TrajectoryDistribution
-
-    nw = model.n_weights
-    mean, cov = np.asarray(model.mean_), np.asarray(model.cov_)
-    psi = model.promp.basis_matrix(n_steps)
-    return TrajectoryDistribution(psi, mean[:nw], cov[:nw, :nw], model.noise_var)
+    """``p(tau)`` (eqs. 7-9): the model's own ``trajectory_prior`` (a mixture: its largest part)."""
+    return model.trajectory_prior(n_steps)
