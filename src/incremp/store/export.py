@@ -622,6 +622,8 @@ def _from_version1(file: Path, a: dict[str, np.ndarray]) -> tuple[dict, dict]:
         raise StoreError(f"{file} is an incomplete skill export (missing {exc})") from None
     except json.JSONDecodeError as exc:
         raise StoreError(f"{file} is a damaged skill export (bad JSON: {exc})") from None
+    except (TypeError, ValueError, AttributeError) as exc:  # e.g. a `version` array, a list meta
+        raise StoreError(f"{file} is a damaged skill export ({exc})") from None
     skill.update(format=NPZ_FORMAT, version=1, demonstrations=demos)
     arrays = {k[5:]: v for k, v in a.items() if k.startswith("head/") and k != "head/header"}
     for k, v in a.items():
