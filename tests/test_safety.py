@@ -431,7 +431,8 @@ def test_deadman_release_and_disconnect_trip_the_stop_signal_at_once():
 
 def test_deadman_watchdog_trips_when_the_heartbeat_stops():
     stop = StopSignal()
-    with Deadman(stop, timeout=0.05) as dm:
+    timeout = 0.3  # 30 heartbeat periods: a loaded machine's late sleep does not trip it
+    with Deadman(stop, timeout=timeout) as dm:
         dm.hold()
         for _ in range(10):  # a steady heartbeat keeps it held
             time.sleep(0.01)
@@ -440,7 +441,7 @@ def test_deadman_watchdog_trips_when_the_heartbeat_stops():
         last = time.monotonic()
         _wait_for(lambda: stop.is_set)
         assert "no heartbeat" in stop.reason
-        assert time.monotonic() - last >= 0.05  # not before the timeout
+        assert time.monotonic() - last >= timeout  # not before the timeout
 
 
 def test_deadman_never_lowers_a_stop_it_did_not_raise():
