@@ -238,6 +238,26 @@ def test_models_and_tasks_are_never_typed_any_in_teaching_web_and_store():
     assert not bad, f"typed Any (use ContextualModel / Task): {bad}"
 
 
+def _model_updates(rooms: tuple[str, ...]):
+    updates = ("fit", "partial_fit", "partial_fit_weights", "remove", "remove_weights")
+    for module, path in MODULES.items():
+        if _room(module) in rooms:
+            for node in ast.walk(ast.parse(path.read_text())):
+                if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                        and node.func.attr in updates):
+                    yield f"{module}:{node.lineno} {ast.unparse(node.func)}"
+
+
+def test_only_the_teaching_session_updates_a_model_for_teaching():
+    """Issue 12: Algorithm 1 lives in TeachingSession; the console and the experiments drive it
+    (the store's history replays and merges are not teaching and live in store/)."""
+    bad = [u for u in _model_updates(("web", "experiments", "teachers", "tasks", "robots"))
+           if not u.endswith("hub.remove")]  # the websocket hub removes a client, not a sample
+    assert not bad, bad
+    teaching = list(_model_updates(("teaching",)))
+    assert [u.split(":")[0] for u in teaching] == ["incremp.teaching.session"], teaching
+
+
 def test_no_model_math_outside_the_core():
     """Issue 12: p(tau) was computed from ``mean_[:nw]`` in the console and an experiment; the
     joint moments ``mean_`` / ``cov_`` (which a mixture does not have) are read only in the core
