@@ -257,3 +257,60 @@ def test_fuzz_the_websocket_answers_and_stays_open(fuzz_socket, messages):
         if reply == {"type": "pong", "t": 42.0}:
             break
     assert manager.running
+
+
+def _random_command(rng) -> dict:
+    """A protocol-valid message of any type, commands included, some with bad contexts."""
+    kind = str(rng.choice(["run", "run", "accept", "undo", "discard", "key", "drag", "preview",
+                           "random", "cancel", "confirm", "recover", "stop", "deadman"]))
+    if kind == "run":
+        contexts = [None, list(rng.uniform(-10, 10, 2)), [1e300, -1e300], [1.0], [10.5, 0.0]]
+        context = contexts[int(rng.integers(len(contexts)))]
+        return {"type": "run"} if context is None else {"type": "run", "context": context}
+    if kind == "key":
+        return {"type": "key", "key": str(rng.choice(["ArrowUp", "ArrowDown"])),
+                "down": bool(rng.integers(2)), "id": int(rng.integers(1000))}
+    if kind == "drag":
+        return {"type": "drag", "target": list(rng.uniform(-1e3, 1e3, 3)), "id": 1}
+    if kind == "preview":
+        return {"type": "preview", "context": list(rng.uniform(-20, 20, 2))}
+    if kind == "deadman":
+        return {"type": "deadman", "down": True}
+    return {"type": kind}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2])
+def test_random_commands_never_end_the_teaching_thread_or_split_model_and_store(server, seed):
+    """Issue 15: no message sequence (runs, accepts, undos, discards, pushes, bad contexts, at
+    random moments of the replays) ends the teaching thread; the model stays the store's head."""
+    import numpy as np
+
+    from incremp.store import open_store
+
+    rng = np.random.default_rng(seed)
+    manager = server.app.state.manager
+    url = server.url.replace("http", "ws", 1) + "ws"
+    with connect(url, additional_headers=server.headers) as ws:
+        assert json.loads(ws.recv(timeout=10))["type"] == "welcome"
+        for _ in range(50):
+            ws.send(json.dumps(_random_command(rng)))
+            time.sleep(float(rng.uniform(0.0, 0.25)))  # the person's pace, not a wait for a state
+        ws.send('{"type": "ping", "t": 7}')
+        fatal = []
+        while (msg := json.loads(ws.recv(timeout=30))) != {"type": "pong", "t": 7.0}:
+            if msg.get("fatal") or "teaching thread" in str(msg.get("message", "")):
+                fatal.append(msg)
+        assert not fatal and manager.running
+        ws.send('{"type": "discard"}')  # end a context in progress, if any
+        ws.send('{"type": "ping", "t": 8}')
+        while json.loads(ws.recv(timeout=30)) != {"type": "pong", "t": 8.0}:
+            pass
+    deadline = time.monotonic() + 20
+    while manager.status()["waiting_for"] not in ("context", "decision"):
+        assert time.monotonic() < deadline, manager.status()
+        time.sleep(0.02)
+    name = manager.recorder.name
+    with open_store(manager.store_path, read_only=True) as store:
+        assert store.verify(name) < 1e-9
+        assert store.model(name).n_samples_ == manager.model.n_samples_
