@@ -230,8 +230,10 @@ def test_a_damaged_npy_header_inside_an_entry_is_a_model_file_error(tmp_path):
     buf = io.BytesIO()
     np.save(buf, entries["data_mean"])
     raw = buf.getvalue()
-    for damaged in (raw[:10] + b"{'descr': '<f8', 'shape': (3," + raw[60:],  # TokenError
-                    raw[:10] + b"{'descr': '<f8' 'shape': )}" + raw[60:]):  # SyntaxError
+    for damaged in (
+        raw[:10] + b"{'descr': '<f8', 'shape': (3," + raw[60:],  # TokenError
+        raw[:10] + b"{'descr': '<f8' 'shape': )}" + raw[60:],
+    ):  # SyntaxError
         path = write_npz(tmp_path / "d.npz", {**entries, "data_mean": damaged})
         with pytest.raises(ModelFileError, match="not a readable incremp model file"):
             ContextualProMP.load(path)
@@ -244,7 +246,8 @@ def test_a_damaged_npy_header_inside_an_entry_is_a_model_file_error(tmp_path):
     in_header=st.booleans(),
     edits=st.lists(  # any byte, or the header's own punctuation
         st.tuples(st.floats(0, 1), st.integers(0, 255) | st.sampled_from(list(b"(){},:'\" 0"))),
-        min_size=1, max_size=8,
+        min_size=1,
+        max_size=8,
     ),
     cut=st.one_of(st.none(), st.floats(0, 1)),
 )

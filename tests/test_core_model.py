@@ -56,8 +56,9 @@ def test_trajectory_prior_is_the_weight_marginal_of_the_taught_demonstrations():
     model, trajs, _ = taught("promp", prior=False)
     w = np.array([model.promp.weights(t) for t in trajs])
     dist = model.trajectory_prior(Z.size)
-    np.testing.assert_allclose(dist.mean, model.promp.trajectory(w.mean(axis=0), Z.size),
-                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        dist.mean, model.promp.trajectory(w.mean(axis=0), Z.size), rtol=1e-9, atol=1e-12
+    )
     var = np.array([np.var([model.promp.trajectory(wi, Z.size) for wi in w], axis=0, ddof=1)])
     np.testing.assert_allclose(dist.std**2, var[0] + model.noise_var, rtol=1e-7, atol=1e-12)
 

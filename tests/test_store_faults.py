@@ -206,8 +206,12 @@ def test_an_export_with_a_damaged_npy_header_is_refused_clearly(taught_file, tmp
         with zipfile.ZipFile(path, "w") as zf:
             for n, data in entries.items():
                 zf.writestr(n, damaged if n == name else data)
-        assert main(["skills", "import", "--store", str(tmp_path / "in.db"), "--no-progress",
-                     str(path)]) != 0
+        assert (
+            main(
+                ["skills", "import", "--store", str(tmp_path / "in.db"), "--no-progress", str(path)]
+            )
+            != 0
+        )
         err = capsys.readouterr().err
         assert "damaged or truncated npz" in err and "internal error" not in err, err
 
@@ -219,15 +223,25 @@ def test_a_version1_export_with_odd_entries_is_refused_clearly(tmp_path, capsys)
     fmt = np.array(NPZ_FORMAT)
     cases = {
         "array": {"format": fmt, "version": np.array([1, 2])},
-        "listmeta": {"format": fmt, "version": np.array(1), "skill": np.array("{}"),
-                     "head/header": np.array("{}"), "prior/header": np.array("{}"),
-                     "demonstration_ids": np.array([1]), "demo0/meta": np.array("[1]")},
+        "listmeta": {
+            "format": fmt,
+            "version": np.array(1),
+            "skill": np.array("{}"),
+            "head/header": np.array("{}"),
+            "prior/header": np.array("{}"),
+            "demonstration_ids": np.array([1]),
+            "demo0/meta": np.array("[1]"),
+        },
     }
     for name, entries in cases.items():
         path = tmp_path / f"{name}.npz"
         np.savez(path, **entries)
-        assert main(["skills", "import", "--store", str(tmp_path / "in.db"), "--no-progress",
-                     str(path)]) != 0
+        assert (
+            main(
+                ["skills", "import", "--store", str(tmp_path / "in.db"), "--no-progress", str(path)]
+            )
+            != 0
+        )
         err = capsys.readouterr().err
         assert "damaged skill export" in err and "internal error" not in err, err
 

@@ -534,8 +534,14 @@ def check_import_file(file: str | Path) -> None:
     try:
         _check_bounded(file)
         _check_kind(file)
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, SyntaxError,
-            tokenize.TokenError) as exc:  # the last two: a damaged .npy header
+    except (
+        zipfile.BadZipFile,
+        EOFError,
+        OSError,
+        ValueError,
+        SyntaxError,
+        tokenize.TokenError,
+    ) as exc:  # the last two: a damaged .npy header
         if isinstance(exc, ModelFileError):
             raise
         raise ModelFileError(
