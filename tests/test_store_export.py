@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import stat
 import tracemalloc
 import zipfile
 from pathlib import Path
@@ -177,6 +179,34 @@ def test_npz_export_is_atomic_and_refuses_to_overwrite(taught, tmp_path, monkeyp
             with pytest.raises(StoreError, match="does not exist; create it first"):
                 export(store, "reach", fmt, missing)
         assert not (tmp_path / "no").exists()
+
+
+@pytest.mark.parametrize(
+    ("umask", "file_mode", "dir_mode"), [(0o022, 0o644, 0o755), (0o077, 0o600, 0o700)]
+)
+def test_exports_get_the_modes_of_a_plain_write(taught, tmp_path, umask, file_mode, dir_mode):
+    """An atomic export is not private: its modes are what ``open``/``mkdir`` give under umask."""
+    old = os.umask(umask)
+    try:
+        with open_store(taught, read_only=True) as store:
+            for fmt in ("npz", "csv", "lerobot"):
+                export(store, "reach", fmt, tmp_path / f"x.{fmt}")
+    finally:
+        os.umask(old)
+    modes = {
+        p.relative_to(tmp_path).as_posix(): stat.S_IMODE(p.stat().st_mode)
+        for p in tmp_path.rglob("x.*")
+    }
+    lerobot = tmp_path / "x.lerobot"
+    modes.update(
+        {
+            p.relative_to(tmp_path).as_posix(): stat.S_IMODE(p.stat().st_mode)
+            for p in lerobot.rglob("*")
+        }
+    )
+    want = {k: dir_mode if (tmp_path / k).is_dir() else file_mode for k in modes}
+    assert len(modes) > 8 and "x.csv.json" in modes and "x.lerobot/meta" in modes
+    assert modes == want
 
 
 def test_import_refuses_foreign_or_broken_files(taught, tmp_path):

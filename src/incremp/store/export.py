@@ -214,6 +214,31 @@ def _check_out(out: Path, force: bool, *, folder: bool) -> None:
         raise StoreError(f"{out} is {kind}; --force replaces only an export of the same kind")
 
 
+def _umask() -> int:
+    """The process's umask (read from /proc where it can be, so no other thread sees it change)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _plain_modes(path: Path) -> None:
+    """Give ``path`` (and, for a folder, all it holds) the modes ``open``/``mkdir`` would.
+
+    ``tempfile`` makes its files 0600 and folders 0700; an export renamed from one would be
+    private to its writer, unlike any file written in place.
+    """
+    mask = _umask()
+    items = [path, *path.rglob("*")] if path.is_dir() else [path]
+    for p in items:
+        p.chmod((0o777 if p.is_dir() else 0o666) & ~mask)
+
+
 def _atomic_file(out: Path, write: Callable[[io.BufferedWriter], None]) -> Path:
     """Call ``write(f)`` on a temporary file next to ``out``, fsync it, rename it to ``out``."""
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
@@ -222,6 +247,7 @@ def _atomic_file(out: Path, write: Callable[[io.BufferedWriter], None]) -> Path:
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        _plain_modes(Path(tmp))
         os.replace(tmp, out)
     except BaseException:
         if os.path.exists(tmp):
@@ -236,6 +262,7 @@ def _atomic_folder(out: Path, build: Callable[[Path], None]) -> Path:
     old = None
     try:
         build(tmp)
+        _plain_modes(tmp)
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
             os.replace(out, old / "x")
@@ -350,6 +377,7 @@ def export_npz(
     try:
         modelfile.write(tmp, header, arrays)  # fsynced
         _check_importable(Path(tmp), name)
+        _plain_modes(Path(tmp))
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
