@@ -514,8 +514,8 @@ def check_lerobot_against_store(root: Path, store, name: str, tmp_path: Path) ->
             assert np.allclose(wide("observation.state")[rows], it.tau_robot.astype(np.float32))
             assert np.allclose(wide("observation.effort")[rows], it.u_robot.astype(np.float32))
     for key, st in stats.items():
-        for stat, value in st.items():
-            assert np.all(np.isfinite(value)), (key, stat)
+        for name_, value in st.items():
+            assert np.all(np.isfinite(value)), (key, name_)
     assert np.allclose(stats["action"]["mean"], wide("action").mean(axis=0), rtol=1e-5)
     pq = pytest.importorskip("pyarrow.parquet")
     meta = pq.read_schema(root / "data" / "chunk-000" / "file-000.parquet").metadata
