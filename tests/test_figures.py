@@ -150,3 +150,39 @@ def test_results_table_is_short_and_aligned():
     assert value_text([True, True, False]) == "[true, true, false]"
     assert value_text([True] * 12) == "12 of 12 true"
     assert value_text(list(range(30))) == "30 values: mean 14.5, 0..29"
+
+
+def test_multimodal_legends_cover_no_curve(figures, tmp_path):
+    """Each panel's curves reach every corner (as a component dipping under the obstacle does)."""
+    from incremp.plots import multimodal as multimodal_plots
+    from incremp.tasks.obstacle import ObstacleTask
+
+    x = np.linspace(1.0, 5.0, 101)
+    low, high = np.column_stack([x, -3.0 + 0 * x]), np.column_stack([x, 3.0 + 0 * x])
+    panels = [
+        {
+            "context": np.array([h, h]),
+            "single": np.column_stack([x, np.linspace(-3, 3, x.size)]),
+            "components": [low, high],
+            "posteriors": [0.5, 0.5],
+            "best": 0,
+        }
+        for h in (-2.0, 0.0, 2.0)
+    ]
+    heights = np.linspace(-4, 4, 9)
+    multimodal_plots.figure(
+        tmp_path / "m.png",
+        task=ObstacleTask(),
+        panels=panels,
+        heights=heights,
+        success={"single": np.linspace(0, 1, 9), "mixture": np.linspace(1, 0, 9)},
+        band=0.5,
+        resp_heights=heights,
+        responsibilities=np.column_stack([np.linspace(0, 1, 9), np.linspace(1, 0, 9)]),
+        n_seeds=2,
+    )
+    (fig,) = figures
+    with_legends = [ax for ax in fig.axes if ax.get_legend() is not None]
+    assert len(with_legends) == 5
+    for ax in with_legends:
+        assert _covered(ax, fig) == 0, ax.get_title()

@@ -22,6 +22,11 @@ def _scene(ax, task, context) -> None:
     ax.axhline(0.0, color="0.8", lw=0.8, zorder=0)
 
 
+def _legend_below(ax, **kwargs) -> None:
+    """The legend under the axes, below the x label: curves reach every corner of the panels."""
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), frameon=False, **kwargs)
+
+
 def figure(
     path: Path,
     *,
@@ -50,7 +55,7 @@ def figure(
     """
     plt = pyplot()
     n = len(panels)
-    fig = plt.figure(figsize=(4.2 * n, 8.2))
+    fig = plt.figure(figsize=(4.2 * n, 9.0))
     grid = fig.add_gridspec(2, n, height_ratios=(1.25, 1.0))
     for j, p in enumerate(panels):
         ax = fig.add_subplot(grid[0, j])
@@ -75,7 +80,7 @@ def figure(
             ax.set_ylabel("y")
         ax.set_xlim(1.0, 5.0)
         ax.grid(alpha=0.3)
-        ax.legend(loc="lower left", fontsize=7)
+        _legend_below(ax, fontsize=7)
     a = fig.add_subplot(grid[1, : max(1, n // 2)])
     for name, color in (("single", "tab:red"), ("mixture", "tab:blue")):
         a.plot(
@@ -90,9 +95,10 @@ def figure(
     a.set_ylim(-0.05, 1.05)
     a.set_xlabel("mean height of the via points, h = (y1 + y2) / 2")
     a.set_ylabel("first-execution success rate")
-    a.set_title(f"held-out contexts ({n_seeds} seed(s), 3 rises each)", fontsize=10)
+    seeds = f"{n_seeds} seed" + ("s" if n_seeds != 1 else "")
+    a.set_title(f"held-out contexts ({seeds}, 3 rises each)", fontsize=10)
     a.grid(alpha=0.3)
-    a.legend(fontsize=8)
+    _legend_below(a, fontsize=8, ncol=3)
     b = fig.add_subplot(grid[1, max(1, n // 2) :])
     for k in range(responsibilities.shape[1]):
         b.plot(
@@ -107,7 +113,7 @@ def figure(
     b.set_xlabel("h (rise 0)")
     b.set_title("mixture: component posteriors across the boundary", fontsize=10)
     b.grid(alpha=0.3)
-    b.legend(fontsize=8)
+    _legend_below(b, fontsize=8, ncol=responsibilities.shape[1])
     fig.suptitle("Obstacle between the via points: the person passes on the side with more room")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
