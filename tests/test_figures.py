@@ -186,3 +186,27 @@ def test_multimodal_legends_cover_no_curve(figures, tmp_path):
     assert len(with_legends) == 5
     for ax in with_legends:
         assert _covered(ax, fig) == 0, ax.get_title()
+
+
+def test_golf_distance_explains_its_shading(figures, tmp_path):
+    unseen = [{"distance": d, "pace": d + 0.05, "dropped": d < 1.8} for d in (1.1, 1.5, 1.9)]
+    taught = [
+        {"distance": d, "final_pace": d, "from_no_experience": k != 1, "refinements": k}
+        for k, d in enumerate((1.0, 1.5, 2.0))
+    ]
+    runs = [{"seed": 0, "distance": {"unseen": unseen}}]
+    golf_plots.distance_figure(
+        tmp_path / "d.png", runs, {"taught": taught, "unseen": unseen}, (1.0, 2.0)
+    )
+    (fig,) = figures
+    for ax in fig.axes:
+        legend = {t.get_text() for t in ax.get_legend().get_texts()}
+        assert ax.patches or ax is fig.axes[1]
+        for patch in ax.patches:  # every shaded area is in the legend
+            assert patch.get_label() in legend, (patch.get_label(), legend)
+    notes = [t.get_text() for t in fig.axes[1].texts]
+    assert notes == [
+        "no experience, 0 refinements",
+        "inferred, 1 refinement",
+        "no experience, 2 refinements",
+    ]

@@ -193,7 +193,7 @@ def distance_figure(
         s = np.array([t["dropped"] for t in u])
         pts = a.scatter(d[s], p[s], s=40, label=f"seed {r['seed']}: {int(s.sum())}/{len(u)} sunk")
         a.scatter(d[~s], p[~s], s=40, facecolors="none", edgecolors=pts.get_facecolor())
-    a.axvspan(lo, hi, color="0.93", zorder=0)
+    a.axvspan(lo, hi, color="0.93", zorder=0, label=f"taught range ({lo:.2f}-{hi:.2f} m)")
     a.set_xlabel("hole distance (m), unseen")
     a.set_ylabel("pace of the inferred putt (m)")
     a.set_title("unseen distances, no refinement (filled = sunk)")
@@ -206,7 +206,7 @@ def distance_figure(
     for t in taught:
         how = "no experience" if t["from_no_experience"] else "inferred"
         b.annotate(
-            f"{how}, {t['refinements']} refinements",
+            f"{how}, {t['refinements']} refinement" + ("" if t["refinements"] == 1 else "s"),
             (t["distance"], t["final_pace"]),
             textcoords="offset points",
             xytext=(6, -12),
