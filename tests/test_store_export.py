@@ -191,6 +191,7 @@ def test_exports_get_the_modes_of_a_plain_write(taught, tmp_path, umask, file_mo
         with open_store(taught, read_only=True) as store:
             for fmt in ("npz", "csv", "lerobot"):
                 export(store, "reach", fmt, tmp_path / f"x.{fmt}")
+            store.model("reach").save(tmp_path / "x.model.npz")  # reproduce's model.npz
     finally:
         os.umask(old)
     modes = {
@@ -205,7 +206,7 @@ def test_exports_get_the_modes_of_a_plain_write(taught, tmp_path, umask, file_mo
         }
     )
     want = {k: dir_mode if (tmp_path / k).is_dir() else file_mode for k in modes}
-    assert len(modes) > 8 and "x.csv.json" in modes and "x.lerobot/meta" in modes
+    assert len(modes) > 8 and {"x.csv.json", "x.model.npz", "x.lerobot/meta"} <= set(modes)
     assert modes == want
 
 

@@ -70,6 +70,7 @@ def write(path: str | os.PathLike, header: dict[str, Any], arrays: dict[str, NDA
             np.savez(f, **payload)
             f.flush()
             os.fsync(f.fileno())  # the bytes are on disk before the name points at them
+        os.chmod(tmp, 0o666 & ~umask())  # mkstemp's 0600 would make the file private
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -77,6 +78,23 @@ def write(path: str | os.PathLike, header: dict[str, Any], arrays: dict[str, NDA
         raise
     _fsync_dir(folder)
     return path
+
+
+def umask() -> int:
+    """The process's umask: the mode bits a file or folder created in place would not get.
+
+    Read from ``/proc/self/status`` where it can be (setting it to read it, the fallback, changes
+    it for every thread for a moment).
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _fsync_dir(folder: Path) -> None:

@@ -158,7 +158,7 @@ def distribution(
                 lw=1,
                 ls=":",
                 color=f"C{(k + 1) % 10}",
-                label=f"component {k + 1}, p(k|c) = {p:.2f}",
+                label=f"component {k}, p(k|c) = {p:.2f}",
             )
             ax.fill_between(
                 t,

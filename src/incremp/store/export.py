@@ -214,26 +214,13 @@ def _check_out(out: Path, force: bool, *, folder: bool) -> None:
         raise StoreError(f"{out} is {kind}; --force replaces only an export of the same kind")
 
 
-def _umask() -> int:
-    """The process's umask (read from /proc where it can be, so no other thread sees it change)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except (OSError, ValueError):
-        pass
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def _plain_modes(path: Path) -> None:
     """Give ``path`` (and, for a folder, all it holds) the modes ``open``/``mkdir`` would.
 
     ``tempfile`` makes its files 0600 and folders 0700; an export renamed from one would be
     private to its writer, unlike any file written in place.
     """
-    mask = _umask()
+    mask = modelfile.umask()
     items = [path, *path.rglob("*")] if path.is_dir() else [path]
     for p in items:
         p.chmod((0o777 if p.is_dir() else 0o666) & ~mask)
@@ -375,9 +362,8 @@ def export_npz(
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
     os.close(fd)
     try:
-        modelfile.write(tmp, header, arrays)  # fsynced
+        modelfile.write(tmp, header, arrays)  # fsynced, with the modes of a plain write
         _check_importable(Path(tmp), name)
-        _plain_modes(Path(tmp))
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
