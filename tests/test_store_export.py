@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import stat
 import tracemalloc
 import zipfile
 from pathlib import Path
@@ -177,6 +179,35 @@ def test_npz_export_is_atomic_and_refuses_to_overwrite(taught, tmp_path, monkeyp
             with pytest.raises(StoreError, match="does not exist; create it first"):
                 export(store, "reach", fmt, missing)
         assert not (tmp_path / "no").exists()
+
+
+@pytest.mark.parametrize(
+    ("umask", "file_mode", "dir_mode"), [(0o022, 0o644, 0o755), (0o077, 0o600, 0o700)]
+)
+def test_exports_get_the_modes_of_a_plain_write(taught, tmp_path, umask, file_mode, dir_mode):
+    """An atomic export is not private: its modes are what ``open``/``mkdir`` give under umask."""
+    old = os.umask(umask)
+    try:
+        with open_store(taught, read_only=True) as store:
+            for fmt in ("npz", "csv", "lerobot"):
+                export(store, "reach", fmt, tmp_path / f"x.{fmt}")
+            store.model("reach").save(tmp_path / "x.model.npz")  # reproduce's model.npz
+    finally:
+        os.umask(old)
+    modes = {
+        p.relative_to(tmp_path).as_posix(): stat.S_IMODE(p.stat().st_mode)
+        for p in tmp_path.rglob("x.*")
+    }
+    lerobot = tmp_path / "x.lerobot"
+    modes.update(
+        {
+            p.relative_to(tmp_path).as_posix(): stat.S_IMODE(p.stat().st_mode)
+            for p in lerobot.rglob("*")
+        }
+    )
+    want = {k: dir_mode if (tmp_path / k).is_dir() else file_mode for k in modes}
+    assert len(modes) > 8 and {"x.csv.json", "x.model.npz", "x.lerobot/meta"} <= set(modes)
+    assert modes == want
 
 
 def test_import_refuses_foreign_or_broken_files(taught, tmp_path):
@@ -484,8 +515,8 @@ def check_lerobot_against_store(root: Path, store, name: str, tmp_path: Path) ->
             assert np.allclose(wide("observation.state")[rows], it.tau_robot.astype(np.float32))
             assert np.allclose(wide("observation.effort")[rows], it.u_robot.astype(np.float32))
     for key, st in stats.items():
-        for stat, value in st.items():
-            assert np.all(np.isfinite(value)), (key, stat)
+        for name_, value in st.items():
+            assert np.all(np.isfinite(value)), (key, name_)
     assert np.allclose(stats["action"]["mean"], wide("action").mean(axis=0), rtol=1e-5)
     pq = pytest.importorskip("pyarrow.parquet")
     meta = pq.read_schema(root / "data" / "chunk-000" / "file-000.parquet").metadata

@@ -189,6 +189,63 @@ def test_a_damaged_npy_header_is_a_store_error(taught_file):
             store.model("reach")
 
 
+def test_an_export_with_a_damaged_npy_header_is_refused_clearly(taught_file, tmp_path, capsys):
+    """An intact zip whose member's .npy header is damaged: numpy raises TokenError/SyntaxError."""
+    import zipfile
+
+    from incremp.store.export import export_npz
+
+    with open_store(taught_file) as store:
+        export_npz(store, "reach", tmp_path / "skill.npz")
+    with zipfile.ZipFile(tmp_path / "skill.npz") as zf:
+        entries = {i.filename: zf.read(i) for i in zf.infolist()}
+    for k, (name, cut) in enumerate([("data_mean.npy", b"(3,"), ("data_mean.npy", b")}")]):
+        raw = entries[name]
+        damaged = raw[:10] + b"{'descr': '<f8', 'shape': " + cut + raw[60:]
+        path = tmp_path / f"damaged{k}.npz"
+        with zipfile.ZipFile(path, "w") as zf:
+            for n, data in entries.items():
+                zf.writestr(n, damaged if n == name else data)
+        assert (
+            main(
+                ["skills", "import", "--store", str(tmp_path / "in.db"), "--no-progress", str(path)]
+            )
+            != 0
+        )
+        err = capsys.readouterr().err
+        assert "damaged or truncated npz" in err and "internal error" not in err, err
+
+
+def test_a_version1_export_with_odd_entries_is_refused_clearly(tmp_path, capsys):
+    """Issue 15: a ``version`` array gave "internal error (TypeError)"."""
+    from incremp.store.export import NPZ_FORMAT
+
+    fmt = np.array(NPZ_FORMAT)
+    cases = {
+        "array": {"format": fmt, "version": np.array([1, 2])},
+        "listmeta": {
+            "format": fmt,
+            "version": np.array(1),
+            "skill": np.array("{}"),
+            "head/header": np.array("{}"),
+            "prior/header": np.array("{}"),
+            "demonstration_ids": np.array([1]),
+            "demo0/meta": np.array("[1]"),
+        },
+    }
+    for name, entries in cases.items():
+        path = tmp_path / f"{name}.npz"
+        np.savez(path, **entries)
+        assert (
+            main(
+                ["skills", "import", "--store", str(tmp_path / "in.db"), "--no-progress", str(path)]
+            )
+            != 0
+        )
+        err = capsys.readouterr().err
+        assert "damaged skill export" in err and "internal error" not in err, err
+
+
 # -- SQLite failures, by error name ---------------------------------------------------------
 
 

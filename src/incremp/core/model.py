@@ -78,6 +78,10 @@ class ContextualModel(Protocol):
         """``p(tau | c)`` (eqs. 11-17), optionally also conditioned on via points."""
         ...
 
+    def trajectory_prior(self, n_steps: int = 100) -> Prediction:
+        """``p(tau)`` (eqs. 7-9): what the model predicts before any context is given."""
+        ...
+
     def predict_weights(self, context: ArrayLike) -> Gaussian:
         """``p(w | c)`` (eqs. 11-13)."""
         ...
@@ -123,9 +127,7 @@ def check_model(model: ContextualModel, context: ArrayLike, n_steps: int = 50) -
     """
     if not isinstance(model, ContextualModel):
         missing = [
-            n
-            for n in dir(ContextualModel)
-            if not n.startswith("_") and not hasattr(model, n)
+            n for n in dir(ContextualModel) if not n.startswith("_") and not hasattr(model, n)
         ]
         raise TypeError(f"{type(model).__name__} is not a ContextualModel: missing {missing}")
     c = np.asarray(context, dtype=float)

@@ -39,6 +39,7 @@ import math
 import os
 import shutil
 import tempfile
+import tokenize
 import unicodedata
 import zipfile
 from collections.abc import Callable
@@ -214,6 +215,18 @@ def _check_out(out: Path, force: bool, *, folder: bool) -> None:
         raise StoreError(f"{out} is {kind}; --force replaces only an export of the same kind")
 
 
+def _plain_modes(path: Path) -> None:
+    """Give ``path`` (and, for a folder, all it holds) the modes ``open``/``mkdir`` would.
+
+    ``tempfile`` makes its files 0600 and folders 0700; an export renamed from one would be
+    private to its writer, unlike any file written in place.
+    """
+    mask = modelfile.umask()
+    items = [path, *path.rglob("*")] if path.is_dir() else [path]
+    for p in items:
+        p.chmod((0o777 if p.is_dir() else 0o666) & ~mask)
+
+
 def _atomic_file(out: Path, write: Callable[[io.BufferedWriter], None]) -> Path:
     """Call ``write(f)`` on a temporary file next to ``out``, fsync it, rename it to ``out``."""
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
@@ -222,6 +235,7 @@ def _atomic_file(out: Path, write: Callable[[io.BufferedWriter], None]) -> Path:
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        _plain_modes(Path(tmp))
         os.replace(tmp, out)
     except BaseException:
         if os.path.exists(tmp):
@@ -236,6 +250,7 @@ def _atomic_folder(out: Path, build: Callable[[Path], None]) -> Path:
     old = None
     try:
         build(tmp)
+        _plain_modes(tmp)
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
             os.replace(out, old / "x")
@@ -348,7 +363,7 @@ def export_npz(
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
     os.close(fd)
     try:
-        modelfile.write(tmp, header, arrays)  # fsynced
+        modelfile.write(tmp, header, arrays)  # fsynced, with the modes of a plain write
         _check_importable(Path(tmp), name)
         os.replace(tmp, out)
     finally:
@@ -533,7 +548,14 @@ def check_import_file(file: str | Path) -> None:
     try:
         _check_bounded(file)
         _check_kind(file)
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+    except (
+        zipfile.BadZipFile,
+        EOFError,
+        OSError,
+        ValueError,
+        SyntaxError,
+        tokenize.TokenError,
+    ) as exc:  # the last two: a damaged .npy header
         if isinstance(exc, ModelFileError):
             raise
         raise ModelFileError(
@@ -620,6 +642,8 @@ def _from_version1(file: Path, a: dict[str, np.ndarray]) -> tuple[dict, dict]:
         raise StoreError(f"{file} is an incomplete skill export (missing {exc})") from None
     except json.JSONDecodeError as exc:
         raise StoreError(f"{file} is a damaged skill export (bad JSON: {exc})") from None
+    except (TypeError, ValueError, AttributeError) as exc:  # e.g. a `version` array, a list meta
+        raise StoreError(f"{file} is a damaged skill export ({exc})") from None
     skill.update(format=NPZ_FORMAT, version=1, demonstrations=demos)
     arrays = {k[5:]: v for k, v in a.items() if k.startswith("head/") and k != "head/header"}
     for k, v in a.items():
