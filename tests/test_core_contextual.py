@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from incremp.core.contextual import ContextualProMP
@@ -165,6 +165,7 @@ def test_predict_weights_matches_gmr():
 
 @SETTINGS
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 8))
+@example(seed=43877, n=2)  # found by hypothesis: the tolerance's reason
 def test_returned_covariances_are_symmetric_psd(seed, n):
     # 7 DoF x 10 bases + 2 contexts from n <= 8 demonstrations: a rank-deficient joint
     model = ContextualProMP(7, 2, n_basis=10, noise_var=0.0)
@@ -175,7 +176,10 @@ def test_returned_covariances_are_symmetric_psd(seed, n):
     for cov in (g.cov, model.predict(c, 20).cov()):
         np.testing.assert_array_equal(cov, cov.T)
         vals = np.linalg.eigvalsh(cov)
-        assert vals[0] >= -1e-12 * max(vals[-1], 1e-300)
+        # a Schur complement rounds relative to the joint covariance it is taken from (seed
+        # 43877: -1.2e-15 under a largest eigenvalue of 1.1e-3, from a joint one of 23)
+        scale = max(vals[-1], float(np.linalg.eigvalsh(model.cov_)[-1]), 1e-300)
+        assert vals[0] >= -1e-12 * scale
     assert np.all(np.isfinite(model.predict(c, 20).std))
 
 

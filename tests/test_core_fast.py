@@ -9,7 +9,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from incremp.core import promp as promp_module
@@ -39,14 +39,19 @@ def spd(rng, c, cond_exp):
 
 @SETTINGS
 @given(seed=st.integers(0, 2**32 - 1), c=st.integers(1, 4), cond_exp=st.floats(0, 8))
+@example(seed=485958, c=2, cond_exp=7.5)  # found by hypothesis: the tolerance's reason
 def test_small_factor_equals_lapack(seed, c, cond_exp):
     a = spd(np.random.default_rng(seed), c, cond_exp)
     got = small.factor(a.tolist(), 1e-12)
     ref = small._factor_lapack(a.tolist(), 1e-12)
     assert got is not None and ref is not None
     low, inv, ainv = (np.array(x) for x in got)
-    atol = 1e-14 * np.sqrt(a.max())
-    np.testing.assert_allclose(low, np.linalg.cholesky(a), rtol=1e-12, atol=atol)
+    chol = np.linalg.cholesky(a)
+    # a pivot sqrt(a_jj - sum l_jk^2) cancels: its rounding error is about eps * max|a| / l_jj
+    # (cond 3e5, seed 485958: l_22 = 7.6e-4 differs from LAPACK's by 9e-15)
+    eps = np.finfo(float).eps
+    atol = 1e-14 * np.sqrt(a.max()) + 16 * eps * np.abs(a).max() / np.diag(chol).min()
+    np.testing.assert_allclose(low, chol, rtol=1e-12, atol=atol)
     np.testing.assert_allclose(low @ low.T, a, rtol=1e-10, atol=1e-13 * np.abs(a).max())
     np.testing.assert_allclose(inv @ low, np.eye(c), atol=1e-8)
     ref_inv = np.linalg.inv(a)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from incremp.core.contextual import ContextualProMP
@@ -470,6 +470,7 @@ def test_the_teaching_session_takes_a_mixture():
     n_context=st.integers(1, 3),
     ties=st.booleans(),
 )
+@example(seed=3964186, m=3, n_context=1, ties=False)  # found by hypothesis: the tolerance's reason
 def test_step_gains_equal_the_explicit_indicator_regression(seed, m, n_context, ties):
     """The O(m C) suffix-sum gains of the jump split == the (m, m) indicator-matrix formula."""
     rng = np.random.default_rng(seed)
@@ -493,7 +494,11 @@ def test_step_gains_equal_the_explicit_indicator_regression(seed, m, n_context, 
     norm = np.einsum("mj,mj->j", ind_res, ind_res)
     ref = np.where(norm > 1e-12, (ind_res.T @ s_res) ** 2 / np.maximum(norm, 1e-300), 0.0)
     np.testing.assert_array_equal(start, cuts + 1)
-    np.testing.assert_allclose(gain, ref, rtol=1e-9, atol=1e-9 * (1.0 + float(s_res @ s_res)))
+    # a gain divides by its step's residual norm: its rounding error grows as eps * m / norm
+    # (a step almost inside the design's span, norm 1e-7 at m = 3, seed 3964186, is good to 4e-9)
+    rtol = 1e-9 + 16 * np.finfo(float).eps * m / np.maximum(norm, 1e-300)
+    atol = 1e-9 * (1.0 + float(s_res @ s_res))
+    assert np.all(np.abs(gain - ref) <= rtol * np.abs(ref) + atol), (gain, ref, norm)
     for j, first in enumerate(start):  # start[j]: the first sorted member above cut j
         assert set(order[first:].tolist()) == set(np.flatnonzero(ind[:, j] > 0.5).tolist())
 
