@@ -5,17 +5,18 @@ import os
 import subprocess
 import sys
 import textwrap
+import warnings
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from incremp.core.contextual import ContextualProMP, SingularContextError
+from incremp.core.contextual import NOVELTY_WARN, ContextualProMP, SingularContextError
 from incremp.core.mixture import ContextualMixture
 from incremp.core.model import ContextualModel, check_model
 from incremp.core.promp import ViaPoint
-from incremp.errors import NonFiniteError
+from incremp.errors import ExtrapolationWarning, NonFiniteError
 
 Z = np.linspace(0, 1, 60)
 
@@ -188,6 +189,32 @@ def test_near_singular_contexts_without_a_prior_raise_with_the_fix():
     same = ContextualProMP(2, 1, n_basis=6).partial_fit(tau, [1.0]).partial_fit(tau + 1, [1.0])
     expected = same.promp.trajectory(same.promp.weights(tau + 0.5), 60)
     np.testing.assert_allclose(same.predict([5.0], 60).mean, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-9, 1e6])
+def test_a_context_far_beyond_the_taught_ones_warns_scale_free(scale):
+    # issue 15: contexts 1e-9 apart around 0 (not numerically singular: nothing to refuse) and
+    # a query 0.1 away is an extrapolation by 8e7 standard deviations (predicted mean 1e7)
+    tau = np.column_stack([Z, Z**2])
+    model = ContextualProMP(2, 1, n_basis=6)
+    for k in range(4):
+        model.partial_fit(tau + k, [k * 1e-9 * scale])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a query like the taught ones stays silent
+        model.predict([1.5e-9 * scale])
+        model.predict([[0.0], [3e-9 * scale]])
+    far = [1e-1 * scale]
+    assert model.novelty(far) > NOVELTY_WARN
+    with pytest.warns(ExtrapolationWarning, match=r"7\.7\de\+07 standard deviations.*prior"):
+        model.predict(far)
+    with pytest.warns(ExtrapolationWarning):
+        model.predict([[0.0], far])  # a batch
+    with pytest.warns(ExtrapolationWarning):
+        model.predict(far, via_points=[ViaPoint.position(0.5, [0.0, 0.0])])
+    model.set_prior(np.zeros_like(tau), weight_std=1.0, context_mean=0.0, context_std=0.5 * scale)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a prior in the context's units: 0.2 sigma, no warning
+        model.predict(far)
 
 
 def test_mixture_without_jitter_or_prior_is_a_clear_error():

@@ -24,6 +24,10 @@ class IncrempError(Exception):
     """Base class of every error raised by incremp."""
 
 
+class ExtrapolationWarning(UserWarning):
+    """A prediction was asked for far beyond the taught contexts (see ``NOVELTY_WARN``)."""
+
+
 class ShapeError(IncrempError, ValueError):
     """An array has the wrong shape (the message gives the shape expected and the one received)."""
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import warnings
 from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
@@ -59,6 +60,7 @@ from incremp.core.running import (
     serial_matmul,
 )
 from incremp.errors import (  # SingularContextError re-exported here for compatibility
+    ExtrapolationWarning,
     ModelFileError,
     NotFittedError,
     ShapeError,
@@ -91,6 +93,26 @@ _SINGULAR_RTOL = 1e-12
 #: Without a prior, a context coordinate whose spread (std) is below this fraction of its mean's
 #: magnitude (but not exactly zero) is refused as numerically singular.
 SPREAD_RTOL = 1e-8
+
+#: :meth:`ContextualProMP.predict` warns (:class:`~incremp.errors.ExtrapolationWarning`) for a
+#: context whose novelty (Mahalanobis distance under ``p(c)``) exceeds this. The predicted weight
+#: mean moves from ``mu_w`` by at most ``novelty`` weight standard deviations, so only such a
+#: context can give predictions like 1e5 from demonstrations of size 1 (contexts taught 1e-9
+#: apart around 0 and queried 0.1 away: novelty 8e7). Scale-free, like the jitter.
+NOVELTY_WARN = 1e5
+
+
+def _warn_if_far(novelty: float) -> None:
+    """Warn if a context's ``novelty`` (its whitened distance) exceeds ``NOVELTY_WARN``."""
+    if novelty > NOVELTY_WARN:
+        warnings.warn(
+            f"the context lies {novelty:.3g} standard deviations (its novelty) from the "
+            f"taught contexts, more than {NOVELTY_WARN:g}: the prediction extrapolates eq. 12's "
+            "regression far beyond its data. Teach a context nearer to it, or give a prior in "
+            "the context's units (set_prior(context_std=...))",
+            ExtrapolationWarning,
+            stacklevel=4,
+        )
 
 
 class StepTerms:
@@ -956,6 +978,7 @@ class ContextualProMP:
             c1 = np.empty(nc + 1)
             np.matmul(c - cond.mu_c, cond._whiten_t, out=c1[:nc])
             c1[nc] = 1.0
+            _warn_if_far(math.hypot(*c1.tolist()[:nc]))  # 0.2 us, Python floats
             if out is None:
                 mean = (c1 @ table).reshape(n_steps, d)
                 mean.setflags(write=False)
@@ -968,6 +991,8 @@ class ContextualProMP:
         c1 = np.empty((b, nc + 1))
         np.matmul(c - cond.mu_c, cond._whiten_t, out=c1[:, :nc])
         c1[:, nc] = 1.0
+        if b:
+            _warn_if_far(math.sqrt(float(np.einsum("bc,bc->b", c1[:, :nc], c1[:, :nc]).max())))
         if out is None:
             mean = (c1 @ table).reshape(shape)
             mean.setflags(write=False)
@@ -986,6 +1011,8 @@ class ContextualProMP:
         evidence: bool,
     ) -> tuple[TrajectoryDistribution, NDArray[np.float64] | float | None]:
         """``p(tau | c, via points)`` and ``log p(via points | c)`` (O(m d^2), no eigh)."""
+        z = (c - cond.mu_c) @ cond._whiten_t
+        _warn_if_far(math.sqrt(float(np.max(np.sum(z * z, axis=-1)))))
         obs = via_point_blocks(self.promp.basis, self.n_dims, list(via_points))
         wm, wc_fn, log_ev = observe_blocks(
             cond.weight_mean(c), cond.cond_cov(), obs, evidence=evidence
