@@ -298,7 +298,7 @@ READER_CHILD = textwrap.dedent(
     open(go_file, "w").close()
     while True:
         stop = os.path.exists(stop_file)
-        with store._read() as conn:  # one consistent view per pass
+        with store.read_transaction() as conn:  # one consistent view per pass
             demos = store.demonstrations("stream")
             for i, d in enumerate(demos):
                 demo_index[d.id] = i

@@ -953,7 +953,7 @@ class ContextualProMP:
         terms = cond.for_steps(self.promp, n_steps, self._kept_table(cond, n_steps))
         mean, dz = self._mean(c, cond, terms, out)
         promp = self.promp
-        return TrajectoryDistribution._lazy(
+        return TrajectoryDistribution.lazy(
             terms.psi,
             promp.n_dims,
             promp.noise_var,
@@ -1017,7 +1017,7 @@ class ContextualProMP:
         wm, wc_fn, log_ev = observe_blocks(
             cond.weight_mean(c), cond.cond_cov(), obs, evidence=evidence
         )
-        dist = TrajectoryDistribution._lazy(
+        dist = TrajectoryDistribution.lazy(
             terms.psi,
             self.n_dims,
             self.noise_var,

@@ -540,7 +540,7 @@ class TrajectoryDistribution:
         self._mean_fn = self._weight_mean_fn = self._weight_cov_fn = self._std_fn = None
 
     @classmethod
-    def _lazy(
+    def lazy(
         cls,
         psi: NDArray[np.float64],
         n_dims: int,
@@ -551,7 +551,11 @@ class TrajectoryDistribution:
         weight_cov_fn: Callable[[], NDArray[np.float64]],
         std_fn: Callable[[], NDArray[np.float64]] | None = None,
     ) -> TrajectoryDistribution:
-        """Internal fast constructor: no validation, everything but ``mean`` computed on demand."""
+        """A fast constructor for the models' predictions, without validation.
+
+        The caller guarantees the shapes; everything but ``mean`` is computed on demand by the
+        functions given.
+        """
         out = cls.__new__(cls)
         out._init(psi, n_dims, noise_var)
         out._mean = mean

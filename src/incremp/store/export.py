@@ -171,7 +171,7 @@ class _Skill:
 
 def _collect(store: SkillStore, name: str, show_progress: bool | None) -> _Skill:
     """The skill, its active demonstrations (in order) and each one's iterations, in one read."""
-    with store._read():
+    with store.read_transaction():
         info = store.skill(name)
         demos = {d.id: d for d in store.demonstrations(name, complete_only=True)}
         active = [demos[i] for i in info.active]

@@ -400,8 +400,11 @@ class SkillStore:
     _write = transaction
 
     @contextlib.contextmanager
-    def _read(self) -> Iterator[Backend]:
-        """A read transaction (one consistent view while a writer appends), or the open one."""
+    def read_transaction(self) -> Iterator[Backend]:
+        """One read transaction around several store calls, or the open transaction if any.
+
+        The calls inside it see one consistent state while a writer appends.
+        """
         conn = self.conn
         if conn.in_transaction:
             yield conn
@@ -491,7 +494,7 @@ class SkillStore:
         Raises:
             UnknownNameError: no such skill (the message lists the skills in the store).
         """
-        with self._read() as conn:  # one consistent read of several tables
+        with self.read_transaction() as conn:  # one consistent read of several tables
             sid, name, robot, cls, settings, created = self._skill_row(name)
             snaps = self._snapshot_map(sid, name)
             head = max(snaps)
@@ -652,7 +655,7 @@ class SkillStore:
         committed with ``commit_update(..., expected_head=snapshot.id)``: a concurrent undo or
         restore between two separate reads would otherwise pair a model with the wrong head.
         """
-        with self._read():
+        with self.read_transaction():
             info, snap, _ = self._snapshot_of(name, None)
             return models.from_state(info.model_class, *self.state(snap.id)), snap
 
