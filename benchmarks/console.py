@@ -144,12 +144,33 @@ FLAGS = ["--headless", "--no-sandbox", "--no-first-run", "--disable-background-n
 _TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
-def _chromium_cpu() -> dict[str, float]:
+def _threads(pid: int) -> dict[str, float]:
+    """CPU seconds (user + system) of a process's threads, summed by thread name (digits dropped)."""
+    out: dict[str, float] = {}
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return out
+    for t in tasks:
+        try:
+            stat = (t / "stat").read_text()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1:stat.rindex(")")].rstrip("0123456789/-_:. ") or "?"
+        rest = stat[stat.rindex(")") + 2:].split()
+        out[name] = out.get(name, 0.0) + (int(rest[11]) + int(rest[12])) / _TICK
+    return out
+
+
+def _chromium_cpu(threads: bool = False) -> dict[str, float]:
     """CPU seconds (user + system) of this process's Chromium descendants, by process type.
 
     Frames per second depend on what else the machine runs; the CPU time Chromium spends per
-    frame much less (``gpu`` is the GPU process, where SwiftShader rasterizes and composites).
-    Linux only (``/proc``); empty elsewhere.
+    frame much less (``gpu`` is the GPU process, where SwiftShader rasterizes and composites,
+    ``renderer`` the page's process). With ``threads`` also per thread name (``gpu/VizCompositor``,
+    ``renderer/CrRendererMain``...), and ``server`` the CPU of this Python process (the
+    server's simulation and stream, and the benchmark's Playwright client). Linux only
+    (``/proc``); empty elsewhere.
     """
     children: dict[int, list[tuple[int, float, bytes]]] = {}
     proc = Path("/proc")
@@ -167,23 +188,30 @@ def _chromium_cpu() -> dict[str, float]:
         children.setdefault(int(rest[1]), []).append(
             (int(d.name), (int(rest[11]) + int(rest[12])) / _TICK, cmd))
     out: dict[str, float] = {}
+    if threads:
+        out["server"] = sum(_threads(os.getpid()).values())
     stack = [os.getpid()]
     while stack:
         for pid, cpu, cmd in children.get(stack.pop(), []):
             stack.append(pid)
             if b"chrom" in cmd.split(b" ")[0]:
-                kind = "gpu" if b"--type=gpu-process" in cmd else "other"
+                kind = ("gpu" if b"--type=gpu-process" in cmd
+                        else "renderer" if b"--type=renderer" in cmd else "other")
                 out[kind] = out.get(kind, 0.0) + cpu
+                if threads:
+                    for name, t in _threads(pid).items():
+                        key = f"{kind}/{name}"
+                        out[key] = out.get(key, 0.0) + t
     return out
 
 
-def _page_replay(page, server) -> dict:
+def _page_replay(page, server, threads: bool = False) -> dict:
     import httpx
 
     page.wait_for_function("window.incremp.state.status.waiting_for === 'decision'",
                            timeout=60_000, polling=50)
     f0 = page.evaluate("window.incrempScene.frames()")
-    c0 = _chromium_cpu()
+    c0 = _chromium_cpu(threads)
     page.get_by_test_id("run").click()
     page.wait_for_function("window.incremp.state.status.phase === 'replaying'", timeout=60_000,
                            polling=20)
@@ -198,21 +226,40 @@ def _page_replay(page, server) -> dict:
                            polling=20)
     t1 = time.monotonic()
     f1 = page.evaluate("window.incrempScene.frames()")
-    c1 = _chromium_cpu()
+    c1 = _chromium_cpu(threads)
     page.mouse.up()
     timing = httpx.get(server.url + "api/timing", headers=server.headers, timeout=10).json()
     lat = page.evaluate("window.incremp.stats.replays[window.incremp.stats.replays.length - 1]")
     page_lat = np.asarray(lat["input_latency_ms"] if lat else [np.nan])
-    per_frame = {k: 1e3 * (c1[k] - c0.get(k, 0.0)) / max(1, f1 - f0) for k in c1}
+    n = max(1, f1 - f0)
+    per_frame = {k: 1e3 * (c1[k] - c0.get(k, 0.0)) / n for k in c1 if k != "server"}
+    kinds = [k for k in per_frame if "/" not in k]
     return {"fps": (f1 - f0) / (t1 - t0), "rate": timing.get("achieved_rate_hz", np.nan),
             "gpu_ms": per_frame.get("gpu", np.nan),
-            "all_ms": sum(per_frame.values()) if per_frame else np.nan,
+            "renderer_ms": per_frame.get("renderer", np.nan),
+            "all_ms": sum(per_frame[k] for k in kinds) if kinds else np.nan,
+            "server_cpu": (c1["server"] - c0["server"]) / (t1 - t0) if threads else np.nan,
+            "threads": {k: v for k, v in per_frame.items() if "/" in k},
             "server_ms": timing.get("input_latency_ms", {}).get("p50", np.nan),
             "page_ms": float(np.median(page_lat)) if page_lat.size else np.nan,
             "n_inputs": int(page_lat.size)}
 
 
-def page_speed(repeat: int = 2) -> None:
+def _print_threads(rows) -> None:
+    """CPU ms per frame by Chromium thread (the busiest; mean over the rows of each ratio)."""
+    for ratio in sorted({r for r, _ in rows}, reverse=True):
+        mean: dict[str, float] = {}
+        these = [r for q, r in rows if q == ratio]
+        for r in these:
+            for k, v in r["threads"].items():
+                mean[k] = mean.get(k, 0.0) + v / len(these)
+        busy = sorted(mean.items(), key=lambda kv: -kv[1])[:12]
+        print(f"pixel ratio {ratio}: CPU ms per frame by thread: "
+              + ", ".join(f"{k} {v:.1f}" for k, v in busy if v >= 0.05))
+
+
+def page_speed(repeat: int = 2, ratios: tuple[float, ...] = (1.0, 0.5),
+               threads: bool = False) -> None:
     """The 3D console in headless Chromium (see the module docstring)."""
     from playwright.sync_api import sync_playwright
 
@@ -222,6 +269,7 @@ def page_speed(repeat: int = 2) -> None:
     from incremp.web.server import ServerThread
 
     rows = []
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="cb") as tmp:
         manager = TeachingManager(make_scene("arm"), Path(tmp) / "a.db", track_speed=0.0)
         with ServerThread(create_app(manager)) as server, sync_playwright() as p:
@@ -233,27 +281,37 @@ def page_speed(repeat: int = 2) -> None:
                                    timeout=60_000)
             page.get_by_test_id("context").fill("1.5, 2")
             page.get_by_test_id("run").click()
-            for ratio in (1.0, 0.5):
+            for ratio in ratios:
                 page.evaluate(f"window.incrempScene.setPixelRatio({ratio})")
                 for _ in range(repeat):
-                    rows.append((ratio, _page_replay(page, server)))
+                    rows.append((ratio, _page_replay(page, server, threads)))
             browser.close()
-    print(f"load average: {os.getloadavg()[0]:.1f} (2 cores)")
-    print(f"{'pixel ratio':>11s} {'frames/s':>9s} {'CPU ms/frame gpu':>17s} {'all':>6s} "
-          f"{'control Hz':>11s} {'mouse->force server':>20s} {'page round trip':>16s} "
-          f"{'inputs':>7s}")
+    print(f"load average: {load0:.1f} before, {os.getloadavg()[0]:.1f} after (2 cores)")
+    print(f"{'pixel ratio':>11s} {'frames/s':>9s} {'CPU ms/frame gpu':>17s} {'renderer':>9s} "
+          f"{'all':>6s} {'control Hz':>11s} {'mouse->force server':>20s} "
+          f"{'page round trip':>16s} {'inputs':>7s}" + (" server CPU" if threads else ""))
     for ratio, r in rows:
-        print(f"{ratio:11.1f} {r['fps']:9.1f} {r['gpu_ms']:17.1f} {r['all_ms']:6.1f} "
-              f"{r['rate']:11.1f} {r['server_ms']:17.1f} ms {r['page_ms']:13.1f} ms "
-              f"{r['n_inputs']:7d}")
+        print(f"{ratio:11.1f} {r['fps']:9.1f} {r['gpu_ms']:17.1f} {r['renderer_ms']:9.1f} "
+              f"{r['all_ms']:6.1f} {r['rate']:11.1f} {r['server_ms']:17.1f} ms "
+              f"{r['page_ms']:13.1f} ms {r['n_inputs']:7d}"
+              + (f" {100 * r['server_cpu']:8.0f} %" if threads else ""))
+    if threads:
+        _print_threads(rows)
 
 
 def main() -> None:
     """Parse the command line and run the chosen measurement."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("what", choices=("flood", "page"), help="which measurement")
+    parser.add_argument("--repeat", type=int, default=2, help="page: replays per pixel ratio")
+    parser.add_argument("--ratios", default="1,0.5", help="page: pixel ratios, comma separated")
+    parser.add_argument("--threads", action="store_true",
+                        help="page: also CPU per frame by Chromium thread, and the server's CPU")
     args = parser.parse_args()
-    {"flood": flood, "page": page_speed}[args.what]()
+    if args.what == "flood":
+        flood()
+    else:
+        page_speed(args.repeat, tuple(float(x) for x in args.ratios.split(",")), args.threads)
 
 
 if __name__ == "__main__":

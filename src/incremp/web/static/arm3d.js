@@ -102,6 +102,27 @@ function setQuat(obj, q) {
   obj.quaternion.set(q[1], q[2], q[3], q[0]); // MuJoCo: w, x, y, z
 }
 
+const FLOOR = 0xdde1e7;
+
+function isFloor(g) {
+  // the ground: a plane of the world body facing up
+  if (g.type !== "plane" || g.body >= 0) return false;
+  const up = new THREE.Vector3(0, 0, 1).applyQuaternion(new THREE.Quaternion(g.quat[1], g.quat[2], g.quat[3], g.quat[0]));
+  return up.z > 0.99;
+}
+
+function addFloor(g) {
+  // the floor is the clear colour and a grid on it (1.2 scene extents around the scene, 10 cm
+  // squares), not a plane: it was the largest surface of every frame, and SwiftShader pays for
+  // every fragment drawn (an unlit plane cost ~5 ms a frame, docs/web.md); the clear is free
+  const half = Math.min(g.size[0] || 5, g.size[1] || 5, Math.ceil(12 * info.geometry.camera.extent) / 10);
+  scene3.background = new THREE.Color(FLOOR);
+  const grid = new THREE.GridHelper(2 * half, Math.round(20 * half), 0xb0b6c3, 0xc6ccd5);
+  grid.rotateX(Math.PI / 2);
+  grid.position.fromArray(g.pos).add(new THREE.Vector3(0, 0, 0.001));
+  scene3.add(grid);
+}
+
 function buildScene(geometry) {
   scene3 = new THREE.Scene();
   scene3.background = new THREE.Color(0xf4f6fa);
@@ -118,25 +139,18 @@ function buildScene(geometry) {
     bodies.push(live);
     ghost.push(g2);
   }
+  let floor = false;
   for (const g of geometry.geoms) {
+    if (!floor && isFloor(g)) {
+      floor = true;
+      addFloor(g);
+      continue;
+    }
     const geo = geometryOf(g, geometry.meshes);
     if (!geo) continue;
     const mesh = new THREE.Mesh(geo, material(g.rgba, false));
     mesh.position.fromArray(g.pos);
     setQuat(mesh, g.quat);
-    if (g.type === "plane") {
-      // the floor: unlit (one colour per fragment costs a third of a lit one in SwiftShader, and
-      // it is flat anyway), and drawn only around the scene (1.2 extents, 10 cm grid) instead of
-      // to the horizon: it was the largest surface of every frame
-      const half = Math.min(g.size[0] || 5, g.size[1] || 5, Math.ceil(12 * info.geometry.camera.extent) / 10);
-      mesh.geometry.dispose();
-      mesh.geometry = new THREE.PlaneGeometry(2 * half, 2 * half);
-      mesh.material = new THREE.MeshBasicMaterial({ color: 0xdde1e7 });
-      const grid = new THREE.GridHelper(2 * half, Math.round(20 * half), 0xb0b6c3, 0xcfd4dc);
-      grid.rotateX(Math.PI / 2);
-      grid.position.fromArray(g.pos).add(new THREE.Vector3(0, 0, 0.001));
-      scene3.add(grid);
-    }
     if (g.body < 0) {
       scene3.add(mesh);
       continue;
