@@ -145,7 +145,7 @@ _TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
 def _threads(pid: int) -> dict[str, float]:
-    """CPU seconds (user + system) of a process's threads, summed by thread name (digits dropped)."""
+    """CPU seconds (user + system) of a process's threads, summed by name (digits dropped)."""
     out: dict[str, float] = {}
     try:
         tasks = list(Path(f"/proc/{pid}/task").iterdir())
