@@ -258,8 +258,43 @@ def _print_threads(rows) -> None:
               + ", ".join(f"{k} {v:.1f}" for k, v in busy if v >= 0.05))
 
 
+def _print_layers(page) -> None:
+    """Chromium's composited layers (DevTools protocol ``LayerTree``): size, reason, element.
+
+    The compositor draws every layer that draws content again with each 3D frame: in software
+    (SwiftShader) its cost follows the layers' area.
+    """
+    cdp = page.context.new_cdp_session(page)
+    layers: dict[str, dict] = {}
+    cdp.on("LayerTree.layerTreeDidChange",
+           lambda ev: layers.update({x["layerId"]: x for x in ev.get("layers") or []}))
+    cdp.send("DOM.enable")
+    cdp.send("LayerTree.enable")
+    page.evaluate("window.incremp.redraw()")
+    page.wait_for_timeout(500)
+    print("composited layers that draw content (width x height, why, first element):")
+    for lid, x in sorted(layers.items(), key=lambda kv: -kv[1]["width"] * kv[1]["height"]):
+        if not x.get("drawsContent"):
+            continue
+        try:
+            why = cdp.send("LayerTree.compositingReasons", {"layerId": lid})
+            why = ",".join(why.get("compositingReasonIds", []))
+        except Exception:  # noqa: BLE001 - some layers have no reasons to report
+            why = "?"
+        node = ""
+        if x.get("backendNodeId"):
+            d = cdp.send("DOM.describeNode", {"backendNodeId": x["backendNodeId"]})["node"]
+            attrs = d.get("attributes", [])
+            node = d["nodeName"].lower() + "".join(
+                f" {k}={v!r}" for k, v in zip(attrs[::2], attrs[1::2], strict=True)
+                if k in ("id", "class"))
+        print(f"  {x['width']:5.0f} x {x['height']:<5.0f} {why:28s} {node}")
+    cdp.send("LayerTree.disable")
+    cdp.detach()
+
+
 def page_speed(repeat: int = 2, ratios: tuple[float, ...] = (1.0, 0.5),
-               threads: bool = False) -> None:
+               threads: bool = False, layers: bool = False) -> None:
     """The 3D console in headless Chromium (see the module docstring)."""
     from playwright.sync_api import sync_playwright
 
@@ -285,6 +320,8 @@ def page_speed(repeat: int = 2, ratios: tuple[float, ...] = (1.0, 0.5),
                 page.evaluate(f"window.incrempScene.setPixelRatio({ratio})")
                 for _ in range(repeat):
                     rows.append((ratio, _page_replay(page, server, threads)))
+            if layers:  # after the replays: the LayerTree domain may slow Chromium down
+                _print_layers(page)
             browser.close()
     print(f"load average: {load0:.1f} before, {os.getloadavg()[0]:.1f} after (2 cores)")
     print(f"{'pixel ratio':>11s} {'frames/s':>9s} {'CPU ms/frame gpu':>17s} {'renderer':>9s} "
@@ -307,11 +344,14 @@ def main() -> None:
     parser.add_argument("--ratios", default="1,0.5", help="page: pixel ratios, comma separated")
     parser.add_argument("--threads", action="store_true",
                         help="page: also CPU per frame by Chromium thread, and the server's CPU")
+    parser.add_argument("--layers", action="store_true",
+                        help="page: also print Chromium's composited layers (after the replays)")
     args = parser.parse_args()
     if args.what == "flood":
         flood()
     else:
-        page_speed(args.repeat, tuple(float(x) for x in args.ratios.split(",")), args.threads)
+        page_speed(args.repeat, tuple(float(x) for x in args.ratios.split(",")), args.threads,
+                   args.layers)
 
 
 if __name__ == "__main__":
