@@ -304,3 +304,70 @@ def test_arm_page_grabs_any_link_where_the_mouse_hits_it(page, tmp_path):
     shift = it.extras["replayed"]["ee"][-1] - it.extras["tracked"]["ee"][-1]
     assert shift[2] > 0.02, f"pulling the forearm up must lift the hand, moved {shift}"
     assert np.linalg.norm(it.disturbance, axis=1).max() > 0.5
+
+
+def _layers_over_canvas(page) -> list[dict]:
+    """Chromium's composited layers that draw content over the 3D view (DevTools ``LayerTree``).
+
+    The page's root layer (the whole viewport, under everything) and the canvas's own layer are
+    left out.
+    """
+    cdp = page.context.new_cdp_session(page)
+    layers: dict[str, dict] = {}
+    cdp.on("LayerTree.layerTreeDidChange",
+           lambda ev: layers.update({x["layerId"]: x for x in ev.get("layers") or []}))
+    cdp.send("LayerTree.enable")
+    page.evaluate("window.incremp.redraw()")
+    deadline = time.monotonic() + 10
+    while not layers and time.monotonic() < deadline:
+        page.wait_for_timeout(50)
+    cdp.send("LayerTree.disable")
+    cdp.detach()
+    c = page.evaluate("(() => { const r = document.getElementById('canvas')"
+                      ".getBoundingClientRect(); return [r.left, r.top, r.width, r.height]; })()")
+    view = page.viewport_size
+    over = []
+    for x in layers.values():
+        t = x.get("transform") or [0.0] * 16
+        left, top = x["offsetX"] + t[12], x["offsetY"] + t[13]
+        rect = [left, top, x["width"], x["height"]]
+        if not x.get("drawsContent") or rect == [0, 0, view["width"], view["height"]]:
+            continue
+        if np.allclose(rect, c, atol=1):
+            continue  # the canvas
+        if left < c[0] + c[2] and c[0] < left + x["width"] and \
+                top < c[1] + c[3] and c[1] < top + x["height"]:
+            over.append({"rect": rect, "layer": x["layerId"]})
+    assert layers, "Chromium reported no layers"
+    return over
+
+
+def test_arm_page_composites_nothing_over_the_3d_view(page, tmp_path):
+    """No layer of the page's text is drawn over the canvas with every 3D frame.
+
+    The compositor draws every layer again with each frame of the canvas; in software
+    (SwiftShader) a text layer overlapping the view (Chromium makes one when content painted
+    after the canvas might overlap it: "Overlap" squashing) cost about a third of each frame
+    (docs/web.md, round 4). Checked after a tracked run and during a replay with the hand held.
+    """
+    server, _ = serve("arm", tmp_path / "skills.db")
+    try:
+        page.goto(server.page_url)
+        wait_status(page, "s.waiting_for === 'context'")
+        page.get_by_test_id("context").fill("1.5, 2")
+        page.get_by_test_id("run").click()
+        wait_status(page, "s.waiting_for === 'decision'")
+        assert _layers_over_canvas(page) == []
+        ee = page.evaluate("window.incremp.screen('ee')")
+        page.mouse.move(ee["x"], ee["y"])
+        page.mouse.down()
+        page.keyboard.press("Enter")
+        wait_status(page, "s.phase === 'replaying'")
+        for k in range(1, 11):
+            page.mouse.move(ee["x"] - 3 * k, ee["y"] + 3 * k)
+        page.wait_for_function("document.getElementById('keys').textContent.includes(' N')")
+        assert _layers_over_canvas(page) == []
+        wait_status(page, "s.waiting_for === 'decision'")
+        page.mouse.up()
+    finally:
+        server.stop()
