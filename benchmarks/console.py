@@ -9,9 +9,14 @@ moves it (20 moves). Printed per replay: frames the page rendered per second dur
 the server's control rate, and the latency from a mouse move to the force: ``server`` = the input's
 arrival -> the control step that applied it (``/api/timing``), ``page`` = the page sending it ->
 the page receiving a state that applied it (round trip), and the CPU time Chromium spent per
-rendered frame (its GPU process, where SwiftShader rasterizes and composites, and all of its
-processes): frames/s follow the machine's load, CPU per frame much less. The peers in the same
-run: the same page rendering at half resolution (``?pixelratio=0.5``), and the load average.
+rendered frame (its GPU process, where SwiftShader rasterizes and composites, its renderer, and
+all of its processes): frames/s follow the machine's load, CPU per frame much less. The peers
+in the same run: the same page rendering at half resolution (``?pixelratio=0.5``), and the load
+average. Options: ``--threads`` adds CPU ms per frame by Chromium thread (``gpu/Thread<NN>`` are
+SwiftShader's workers) and this process's CPU (the server: simulation, stream, and Playwright's
+client); ``--layers`` prints Chromium's composited layers (what the compositor draws again with
+every frame); ``--ratios 1`` and ``--repeat N`` choose the rows. To compare another tree's page,
+run this script with ``PYTHONPATH=<that tree>/src``.
 
 ``flood`` serves the particle app (1 s replays of 101 steps at 100 Hz) on a free port of
 127.0.0.1. The controlling browser (a websocket client) starts a context and runs two replays,
