@@ -135,7 +135,8 @@ def test_both_refuse_inputs_that_would_overflow(kind):
     _, a2 = model.to_state()
     for k, v in arrays.items():
         np.testing.assert_array_equal(a2[k], v)
-    assert np.all(np.isfinite(model.predict([1e99, -1e99]).mean))  # inside the bound: finite
+    with pytest.warns(ExtrapolationWarning):  # inside the bound: finite, and far
+        assert np.all(np.isfinite(model.predict([1e99, -1e99]).mean))
 
 
 @settings(max_examples=30, deadline=None)

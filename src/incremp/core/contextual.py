@@ -97,9 +97,10 @@ SPREAD_RTOL = 1e-8
 #: :meth:`ContextualProMP.predict` warns (:class:`~incremp.errors.ExtrapolationWarning`) for a
 #: context whose novelty (Mahalanobis distance under ``p(c)``) exceeds this. The predicted weight
 #: mean moves from ``mu_w`` by at most ``novelty`` weight standard deviations, so only such a
-#: context can give predictions like 1e5 from demonstrations of size 1 (contexts taught 1e-9
-#: apart around 0 and queried 0.1 away: novelty 8e7). Scale-free, like the jitter.
-NOVELTY_WARN = 1e5
+#: context can give predictions like 1e6 from demonstrations of size 1 (contexts taught 1e-9
+#: apart around 0 and queried 0.1 away: novelty 8e7). Scale-free, like the jitter. (Two
+#: demonstrations 1e-3 apart queried 1.4 away have novelty 1e5: far, but a plausible early query.)
+NOVELTY_WARN = 1e6
 
 
 def _warn_if_far(novelty: float) -> None:
