@@ -269,14 +269,12 @@ def _print_layers(page) -> None:
     The compositor draws every layer that draws content again with each 3D frame: in software
     (SwiftShader) its cost follows the layers' area.
     """
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from chromium_layers import collect_layers
+
     cdp = page.context.new_cdp_session(page)
-    layers: dict[str, dict] = {}
-    cdp.on("LayerTree.layerTreeDidChange",
-           lambda ev: layers.update({x["layerId"]: x for x in ev.get("layers") or []}))
     cdp.send("DOM.enable")
-    cdp.send("LayerTree.enable")
-    page.evaluate("window.incremp.redraw()")
-    page.wait_for_timeout(500)
+    layers = collect_layers(page, cdp)
     print("composited layers that draw content (width x height, why, first element):")
     for lid, x in sorted(layers.items(), key=lambda kv: -kv[1]["width"] * kv[1]["height"]):
         if not x.get("drawsContent"):

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from chromium_layers import collect_layers
 from incremp.store import open_store
 from incremp.store.models import state_difference
 from incremp.web.app import create_app
@@ -313,14 +314,7 @@ def _layers_over_canvas(page) -> list[dict]:
     left out.
     """
     cdp = page.context.new_cdp_session(page)
-    layers: dict[str, dict] = {}
-    cdp.on("LayerTree.layerTreeDidChange",
-           lambda ev: layers.update({x["layerId"]: x for x in ev.get("layers") or []}))
-    cdp.send("LayerTree.enable")
-    page.evaluate("window.incremp.redraw()")
-    deadline = time.monotonic() + 10
-    while not layers and time.monotonic() < deadline:
-        page.wait_for_timeout(50)
+    layers = collect_layers(page, cdp)
     cdp.send("LayerTree.disable")
     cdp.detach()
     c = page.evaluate("(() => { const r = document.getElementById('canvas')"
