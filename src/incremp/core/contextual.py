@@ -121,23 +121,24 @@ class StepTerms:
 
     Attributes:
         psi: ``(T, N)`` basis matrix.
-        table: ``(C + 1, T * D)`` ``[Psi B^T | Psi mu_w]^T``, column ``t * D + d`` (time-major),
-            with ``B = L^-1 Sigma_cw`` (:attr:`Conditioning.explained`): since ``K = B^T L^-1``,
-            the mean for ``c`` is ``[L^-1 (c - mu_c); 1] @ table`` (eqs. 12 and 16), and the
-            first ``C`` entries of a column are ``g_td L`` (``g_td = (Psi K)_td``), whose
-            squares sum to the variance the context explains (eq. 13). Rows are contiguous.
+        rows: ``(C + 1, T * D)`` ``(Psi [Psi_n,wc | mu_w])^T``, column ``t * D + d``
+            (time-major), ``Psi_n = Sigma / scale`` the posterior scatter: since ``K = Sigma_wc
+            A^-1 = Psi_n,wc A_s^-1`` (``A = Sigma_cc + J = scale A_s``), the mean for ``c`` is
+            ``[A_s^-1 (c - mu_c); 1] @ rows`` (eqs. 12 and 16), and the variance the context
+            explains at column ``td`` (eq. 13) is ``scale r^T A_s^-1 r`` with ``r`` the first
+            ``C`` entries of the column. Rows are contiguous.
     """
 
-    __slots__ = ("psi", "table", "_std")
+    __slots__ = ("psi", "rows", "_std")
 
-    def __init__(self, psi, table):
-        self.psi, self.table = psi, table
+    def __init__(self, psi, rows):
+        self.psi, self.rows = psi, rows
         self._std: NDArray | None = None
 
     @property
     def base(self) -> NDArray[np.float64]:
         """``(T * D,)`` ``Psi mu_w``, time-major (the mean trajectory at ``c = mu_c``; a view)."""
-        return self.table[-1]
+        return self.rows[-1]
 
 
 class Conditioning:
@@ -169,10 +170,9 @@ class Conditioning:
         "_scale",
         "_rows",
         "_ainv",
-        "_whiten_t",
-        "_kept_coef_t",
+        "_whiten",
         "_both",
-        "_table_rows",
+        "_mu_c_f",
         "version",
     )
 
@@ -180,55 +180,81 @@ class Conditioning:
         nw = n_dims * n_basis
         mean = moments.mean
         self.mu_w, self.mu_c = mean[:nw], mean[nw:]
-        rows, scale = moments.scaled_rows(nw)  # (C, d): [Sigma_cw | Sigma_cc] / scale
-        a = rows[:, nw:].tolist()  # a few numbers: Python floats are fastest
-        c = len(a)
-        if not moments.has_prior:
-            _check_spread(a, scale, self.mu_c)
-        for i in range(c):  # the per-coordinate jitter J (as gaussian.jitter_diagonal)
-            v = a[i][i]
-            a[i][i] = v + (jitter * v if v > 0.0 else jitter / scale)
+        a, scale = moments.scaled_block(nw)  # Sigma_cc / scale as floats (fastest for a few)
+        self._mu_c_f = mu_c = self.mu_c.tolist()
+        if moments._k0 == 0.0:
+            _check_spread(a, scale, mu_c)
+        for i, r in enumerate(a):  # the per-coordinate jitter J (as gaussian.jitter_diagonal)
+            v = r[i]
+            r[i] = v + (jitter * v if v > 0.0 else jitter / scale)
         factors = small.factor(a, _SINGULAR_RTOL)
         if factors is None:  # (rounding can let a singular matrix through with a tiny pivot)
             raise np.linalg.LinAlgError("Sigma_cc + J is numerically singular")
-        inv, ainv = factors[1], factors[2]
-        root = math.sqrt(scale)
-        self._factors = (factors[0], inv, root)
+        self._factors = (factors[0], factors[1], math.sqrt(scale))
+        self._ainv = factors[2]
         self._scale = scale
         self.version = -1  # the accumulator's version it was built from (set by the model)
-        self._rows = rows[:, :nw]  # Sigma_cw / scale
-        # from the C x C factors in Python floats, one array: L^-T (true units) for the
-        # whitened context L^-1 (c - mu_c) of the mean, and blockdiag(sqrt(scale) L_s^-1, 1),
-        # which maps the transposed kept scatter table (Psi [S_wc | mu_w])^T to the step table
-        # (Psi [B^T | mu_w])^T
-        m = np.array(
-            [inv[j][i] / root for i in range(c) for j in range(c)]
-            + [x for r in inv for x in ([root * v for v in r] + [0.0])]
-            + [0.0] * c
-            + [1.0]
-        )
-        self._whiten_t = m[: c * c].reshape(c, c)
-        self._kept_coef_t = m[c * c :].reshape(c + 1, c + 1)
-        self._ainv = ainv
-        self._both: NDArray | None = None  # [K^T; B; mu_w], on first use
-        self._table_rows: NDArray | None = None
         self._moments = moments
         self._dims = (n_dims, n_basis)
-        self._cov: NDArray | None = None
-        self._tri: tuple[NDArray, float] | None = None
+        self._rows = self._whiten = self._both = self._cov = self._tri = None
         self._steps: OrderedDict[int, StepTerms] = OrderedDict()
+
+    @property
+    def rows(self) -> NDArray[np.float64]:
+        """``(C, n_weights)`` ``Sigma_cw / scale``: the posterior scatter's rows (read only).
+
+        Made on first use (without a prior a view of the data scatter).
+        """
+        rows = self._rows
+        if rows is None:
+            nw = self.mu_w.shape[0]
+            rows = self._moments.scaled_rows(nw)[0][:, :nw]
+            rows.setflags(write=False)
+            self._rows = rows
+        return rows
+
+    @property
+    def whiten_t(self) -> NDArray[np.float64]:
+        """``(C, C)`` ``L^-T``: ``(c - mu_c) @ whiten_t`` is the whitened ``L^-1 (c - mu_c)``."""
+        w = self._whiten
+        if w is None:
+            _, inv, root = self._factors
+            c = len(inv)
+            self._whiten = w = readonly(
+                np.array([[inv[j][i] / root for j in range(c)] for i in range(c)]).reshape(c, c)
+            )
+        return w
+
+    def solve(self, dc: list[float]) -> list[float]:
+        """``A_s^-1 dc`` for ``dc = c - mu_c`` given as floats (``A_s = (Sigma_cc + J) / scale``)."""
+        return small.matvec(self._ainv, dc)
+
+    def quad_weights(self) -> list[float]:
+        """``scale [1, -A_s^-1_ii, -2 A_s^-1_ij (i < j), ...]``: weights of the quadratic rows.
+
+        The model's kept quadratic rows are ``[V; r_i r_j for i <= j]`` (row-major over ``i``),
+        so that the conditional variance ``scale (V - r^T A_s^-1 r)`` (eq. 13 in basis space) is
+        one product with these weights.
+        """
+        a, scale = self._ainv, self._scale
+        w = [scale]
+        for i, r in enumerate(a):
+            w.append(-scale * r[i])
+            w += [-2.0 * scale * r[j] for j in range(i + 1, len(r))]
+        return w
 
     def _products(self) -> NDArray[np.float64]:
         """``(2 C + 1, n_weights)`` ``[K^T; B; mu_w]`` in one product (made on first use)."""
         both = self._both
         if both is None:
-            c, nw = self._rows.shape
+            rows = self.rows
+            c, nw = rows.shape
             _, inv, root = self._factors
             # [(Sigma_cc + J)^-1; L^-1] in scatter units: the scale cancels in K and is a
             # square root in B
             coef = np.array([x for r in self._ainv for x in r] + [x * root for r in inv for x in r])
             both = np.empty((2 * c + 1, nw))
-            np.matmul(coef.reshape(2 * c, c), self._rows, out=both[: 2 * c])
+            np.matmul(coef.reshape(2 * c, c), rows, out=both[: 2 * c])
             both[2 * c] = self.mu_w
             self._both = both = readonly(both)
         return both
@@ -243,37 +269,6 @@ class Conditioning:
         """``(C, n_weights)`` ``B = L^-1 Sigma_cw``: ``Sigma_w|c = Sigma_ww - B^T B`` (eq. 13)."""
         c = self.mu_c.shape[0]
         return self._products()[c : 2 * c]
-
-    def _step_rows(self) -> NDArray[np.float64]:
-        """``[B^T | mu_w]`` as ``(N, D (C + 1))`` (column ``d (C + 1) + k``), made on first use.
-
-        ``Psi @`` it is the step table.
-        """
-        rows = self._table_rows
-        if rows is None:
-            self._table_rows = rows = self._regroup(self._products()[self.mu_c.shape[0] :])
-        return rows
-
-    def _regroup(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``(C + 1, D N)`` rows as the ``(N, D (C + 1))`` right factor of a step table."""
-        d, n = self._dims
-        k = rows.shape[0]
-        out = rows.reshape(k, d, n).transpose(2, 1, 0).copy()
-        out.shape = (n, d * k)
-        return readonly(out)
-
-    def scatter_table(self, promp: ProMP, n_steps: int) -> NDArray[np.float64]:
-        """``(T D, C + 1)`` ``Psi [S_wc | mu_w]`` (time-major rows), without a prior.
-
-        ``S_wc`` in scatter units (the rows this conditioning was built from); the model keeps
-        it current by rank-1 updates and maps it to the step table with ``_kept_coef_t``.
-        """
-        c, nw = self._rows.shape
-        rows = np.empty((c + 1, nw))
-        rows[:c] = self._rows
-        rows[c] = self.mu_w
-        prod = serial_matmul(promp.basis_matrix(n_steps), self._regroup(rows))
-        return prod.reshape(-1, c + 1)
 
     @property
     def chol(self) -> NDArray[np.float64]:
@@ -312,60 +307,62 @@ class Conditioning:
     ) -> StepTerms:
         """The :class:`StepTerms` at ``n_steps`` (one matrix product; cached).
 
-        ``kept``: the transpose of the model's current ``Psi [S_wc | mu_w]``
-        (:meth:`scatter_table`) at ``n_steps``; then the table is
-        ``blockdiag(sqrt(scale) L_s^-1, 1) @ kept``, a ``(C + 1, C + 1) x (C + 1, T D)``
-        product instead of a ``Psi`` product.
+        ``kept``: the model's current ``(Psi [Psi_n,wc | mu_w])^T`` at ``n_steps`` (kept
+        current by its updates); then no product is needed.
         """
         terms = self._steps.get(n_steps)
         if terms is None:
-            if kept is None:
-                terms = self._make_steps(promp, n_steps)
-            else:
-                table = self._kept_coef_t @ kept  # (C + 1, C + 1) x (C + 1, T D)
-                terms = StepTerms(promp.basis_matrix(n_steps), readonly(table))
+            psi = promp.basis_matrix(n_steps)
+            rows = self.basis_rows(psi) if kept is None else kept
+            terms = StepTerms(psi, rows)
             self._steps[n_steps] = terms
             if len(self._steps) > STEPS_CACHE:
                 self._steps.popitem(last=False)
         return terms
 
-    def _make_steps(self, promp: ProMP, n_steps: int) -> StepTerms:
-        psi = promp.basis_matrix(n_steps)
-        prod = serial_matmul(psi, self._step_rows())  # (T, D (C + 1)), row-major: (t, d, k)
-        table = np.ascontiguousarray(prod.reshape(-1, self.mu_c.shape[0] + 1).T)
-        return StepTerms(psi, readonly(table))
+    def basis_rows(self, psi: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(C + 1, T D)`` ``(Psi [Psi_n,wc | mu_w])^T`` (:attr:`StepTerms.rows`), read-only."""
+        rows = basis_rows(psi, np.vstack([self.rows, self.mu_w]), self._dims[0])
+        rows.setflags(write=False)
+        return rows
 
     def std(
-        self, promp: ProMP, terms: StepTerms, scatter_var: NDArray[np.float64] | None = None
+        self, promp: ProMP, terms: StepTerms, quad: NDArray[np.float64] | None = None
     ) -> NDArray[np.float64]:
         """``(T, D)`` marginal stds ``sqrt(sigma^2 + diag(Psi_d Sigma_w|c,dd Psi_d^T))`` (eq. 17).
 
         ``Sigma_w|c,dd = Sigma_dd - K_d A K_d^T`` (eq. 13 with ``A = Sigma_cc + J = L L^T``), so
         the variance of step ``t``, DoF ``d`` is ``psi_t^T Sigma_dd psi_t - ||g_td L||^2`` with
-        ``g_td = (Psi K)_td`` the ``C`` gains already in the step table. The first term for every
-        step and DoF is one product ``Q @ triangles``: ``psi_t^T S psi_t = q_t . triangle(S)``
-        with ``Q`` the basis pair products (:func:`~incremp.core.promp.basis_pairs`, cached per
-        step count) and the upper triangles of the diagonal DoF blocks gathered once per model
-        state (:meth:`triangles`). For a step count too large to cache ``Q``: the batched
-        product ``Psi @ Sigma_dd`` summed against ``Psi``. No ``(d, d)`` matrix is formed.
-        Cached in ``terms``.
+        ``g_td = (Psi K)_td``; ``g_td L`` are the columns of ``sqrt(scale) L_s^-1`` times the
+        first ``C`` of :attr:`StepTerms.rows`. The first term for every step and DoF is one
+        product ``Q @ triangles``: ``psi_t^T S psi_t = q_t . triangle(S)`` with ``Q`` the basis
+        pair products (:func:`~incremp.core.promp.basis_pairs`, cached per step count) and the
+        upper triangles of the diagonal DoF blocks gathered once per model state
+        (:meth:`triangles`). For a step count too large to cache ``Q``: the batched product
+        ``Psi @ Sigma_dd`` summed against ``Psi``. No ``(d, d)`` matrix is formed. Cached in
+        ``terms``.
 
-        ``scatter_var``: the ``(T, D)`` first terms in scatter units (``psi_t^T S_dd psi_t``,
-        without a prior), when the model keeps them current (``ContextualProMP`` does, by rank-1
-        updates in basis space); then no product is needed at all.
+        ``quad``: the model's kept quadratic rows ``[V; r_i r_j]`` (:meth:`quad_weights`), with
+        ``V[t, d] = psi_t^T Psi_n,dd psi_t``, kept current by its updates; then the variances
+        are one product ``weights @ quad``.
         """
         if terms._std is None:
             psi = terms.psi
-            if scatter_var is not None:
-                var = scatter_var.reshape(-1) * self._scale
+            if quad is not None:
+                var = np.array(self.quad_weights()) @ quad
             else:
                 var = self._first_terms(promp, psi)
-            u = terms.table[:-1]  # (C, T D): g_td L
-            u = u * u
-            var -= _ones(u.shape[0]) @ u
-            np.maximum(var, 0.0, out=var)
-            var += promp.noise_var
-            terms._std = readonly(np.sqrt(var, out=var).reshape(psi.shape[0], -1))
+                _, inv, root = self._factors
+                g = np.array(inv) * root @ terms.rows[:-1]  # (C, T D): g_td L
+                g *= g
+                for row in g:
+                    var -= row
+            noise = promp.noise_var
+            var += noise
+            np.maximum(var, noise, out=var)  # = max(var, 0) + noise
+            std = np.sqrt(var, out=var).reshape(psi.shape[0], -1)
+            std.setflags(write=False)
+            terms._std = std
         return terms._std
 
     def _first_terms(self, promp: ProMP, psi: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -416,9 +413,31 @@ class Conditioning:
         return var
 
 
-@functools.lru_cache(maxsize=8)
-def _ones(n: int) -> NDArray[np.float64]:
-    return readonly(np.ones(n))
+def _quad_rows(v: NDArray[np.float64], rt: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``[v; r_i r_j for i <= j]`` (read-only) with ``r_i = rt[i]``, the rows but the last."""
+    c = rt.shape[0] - 1
+    quad = np.empty((1 + c * (c + 1) // 2, v.shape[0]))
+    quad[0] = v
+    k = 1
+    for i in range(c):
+        for j in range(i, c):
+            np.multiply(rt[i], rt[j], out=quad[k])
+            k += 1
+    quad.setflags(write=False)
+    return quad
+
+
+def basis_rows(psi: NDArray[np.float64], rows: NDArray[np.float64], n_dims: int) -> NDArray[np.float64]:
+    """``(k, T D)``: each of ``k`` weight rows ``(k, D N)`` mapped through ``Psi`` per DoF.
+
+    Entry ``[j, t D + d]`` is ``psi_t^T rows[j, d N : (d + 1) N]`` (time-major, as a step
+    table's columns); one ``(T, N) x (N, D k)`` product.
+    """
+    k, nw = rows.shape
+    n = nw // n_dims
+    right = rows.reshape(k, n_dims, n).transpose(2, 1, 0).reshape(n, n_dims * k)
+    prod = serial_matmul(psi, right)  # (T, D k), (t, d, j)
+    return np.ascontiguousarray(prod.reshape(-1, k).T)
 
 
 @functools.lru_cache(maxsize=8)
@@ -441,15 +460,14 @@ def _block_indices(n_dims: int, n_basis: int, dim: int) -> NDArray[np.intp]:
     return flat
 
 
-def _check_spread(a: list[list[float]], scale: float, mu_c: NDArray[np.float64]) -> None:
+def _check_spread(a: list[list[float]], scale: float, mu_c: list[float]) -> None:
     """Refuse context coordinates that barely varied (see :data:`SPREAD_RTOL`).
 
-    ``a`` holds ``Sigma_cc / scale`` as rows of floats.
+    ``a`` holds ``Sigma_cc / scale`` as rows of floats, ``mu_c`` the context mean as floats.
     """
-    for i in range(len(a)):
+    for i, mu in enumerate(mu_c):
         v = a[i][i] * scale
-        if 0.0 < v and v < (SPREAD_RTOL * float(mu_c[i])) ** 2:
-            mu = float(mu_c[i])
+        if 0.0 < v and v < (SPREAD_RTOL * mu) ** 2:
             raise SingularContextError(
                 f"context coordinate {i} was taught values spread by only {math.sqrt(v):.3g} "
                 f"around {mu:.6g} (less than {SPREAD_RTOL:g} of its magnitude): the regression "
@@ -728,86 +746,98 @@ class ContextualProMP:
         return np.concatenate([self.trajectory_weights(trajectory), self._context(context)])
 
     # ------------------------------------------------------------------ learning
-    #: Basis-space statistics of the data at one step count, kept current by :meth:`_learn`:
-    #: ``[accumulator, version, n_steps, R^T, V]`` with ``R = Psi [S_wc | mu_w]``
-    #: (``(T D, C + 1)``, time-major rows; kept transposed, so that updates write whole rows)
-    #: and ``V[t, d] = psi_t^T S_dd psi_t`` (``(T, D)``; None until a std is asked for), ``S``
-    #: the data scatter (no prior). See :meth:`_kept_table`.
+    #: Basis-space statistics of the posterior at one step count, kept current by
+    #: :meth:`_learn`: ``[accumulator, version, n_steps, R^T, quad]`` with ``R = Psi [Psi_n,wc |
+    #: mu_w]`` (``(T D, C + 1)``, time-major rows; kept transposed, so that updates write whole
+    #: rows; :attr:`StepTerms.rows`) and ``quad = [V; r_i r_j for i <= j]`` (``(1 + C (C + 1) /
+    #: 2, T D)``; None until a std is asked for) with ``V[t, d] = psi_t^T Psi_n,dd psi_t`` and
+    #: ``r_i`` the rows of ``R_wc^T``; ``Psi_n`` the posterior scatter (the data scatter ``S``
+    #: without a prior) and ``mu`` the posterior mean. See :meth:`_kept_rows`.
     _kept: list | None = None
 
     def _kept_now(self, n_steps: int | None = None) -> list | None:
         """:attr:`_kept` if it describes the accumulator's current state (at ``n_steps``)."""
         k = self._kept
         rg = self._rg
-        if k is None or k[0] is not rg or k[1] != rg.version:
+        if k is None or k[0] is not rg or k[1] != rg._version:
             return None
         return k if n_steps is None or k[2] == n_steps else None
 
     def _learn(self, x: NDArray[np.float64]) -> None:
-        """Eqs. 18-19 on the accumulator, and the same update of the kept ``R`` and ``V``.
+        """Eqs. 18-19 on the accumulator, and the same update of the kept ``R`` and ``quad``.
 
-        With ``delta = x - mu``, ``a = n / (n + 1)`` (``n`` after forgetting by ``lambda``) and
-        ``p = Psi delta_w`` (``(T, D)``, one product): ``S <- lambda S + a delta delta^T`` and
-        ``mu <- mu + delta / (n + 1)`` make ``R_wc <- lambda R_wc + a p delta_c^T``,
-        ``R_mu <- R_mu + p / (n + 1)`` and ``V <- lambda V + a p^2``.
+        The posterior mean and scatter take the same rank-1 step as the data's (eqs. 18-19):
+        with ``delta = x - mu``, ``k = kappa0 + n`` (``n`` after forgetting by ``lambda``;
+        ``kappa0 = 0`` without a prior), ``a = k / (k + 1)``, ``Psi_n <- lambda Psi_n + a delta
+        delta^T`` and ``mu <- mu + delta / (k + 1)`` (the Normal-Inverse-Wishart update; with a
+        prior only without forgetting, which does not decay the prior). With ``p = Psi delta_w``
+        (``(T, D)``, one product) they make ``R_wc <- lambda R_wc + a p delta_c^T``, ``R_mu <-
+        R_mu + p / (k + 1)`` and ``V <- lambda V + a p^2``; the products ``r_i r_j`` are formed
+        anew from the new ``R``.
         """
         rg = self._rg
         k = self._kept_now()
         self._cond = None
-        if k is None or rg.has_prior:
+        lam = rg.forgetting
+        k0 = rg._prior_strength
+        if k is None or (k0 > 0.0 and lam != 1.0):
             self._kept = None
             rg.update(x, checked=True)
             return
-        lam = rg.forgetting
-        n_old = rg.n * lam
+        kn = k0 + rg._n * lam
         nw, nc = self.n_weights, self.n_context
-        delta = x - rg._mean
+        delta = x - (rg.mean if k0 > 0.0 else rg._mean)
         rg.update(x, checked=True)
-        rt, v = k[3], k[4]  # rt = R^T, (C + 1, T D)
+        rt, quad = k[3], k[4]  # rt = R^T, (C + 1, T D)
         p = self.promp.basis_matrix(k[2]) @ delta[:nw].reshape(self.n_dims, self.n_basis).T
-        a = n_old / (n_old + 1.0)
-        coef = np.empty(nc + 1)  # [a delta_c; 1 / (n + 1)]
+        a = kn / (kn + 1.0)
+        coef = np.empty(nc + 1)  # [a delta_c; 1 / (k + 1)]
         np.multiply(delta[nw:], a, out=coef[:nc])
-        coef[nc] = 1.0 / (n_old + 1.0)
+        coef[nc] = 1.0 / (kn + 1.0)
         if lam != 1.0:
             rt = rt * np.array([lam] * nc + [1.0])[:, None]
         # new arrays, then a new list: a prediction running meanwhile keeps a consistent state
         rt = rt + np.multiply.outer(coef, p.reshape(-1))
-        if v is not None:
+        rt.setflags(write=False)
+        if quad is not None:
+            v = quad[0] * lam if lam != 1.0 else quad[0]
             p *= p
             p *= a
-            v = (v * lam if lam != 1.0 else v) + p
-        self._kept = [rg, rg.version, k[2], rt, v]
+            quad = _quad_rows(np.add(v, p.reshape(-1)), rt)
+        self._kept = [rg, rg._version, k[2], rt, quad]
 
-    def _kept_table(self, cond: Conditioning, n_steps: int) -> NDArray[np.float64] | None:
-        """The kept ``R^T`` at ``n_steps``, made from ``cond`` if missing (None with a prior).
+    def _kept_rows(self, cond: Conditioning, n_steps: int) -> NDArray[np.float64] | None:
+        """The kept ``R^T`` at ``n_steps`` for :meth:`Conditioning.for_steps`, or None.
 
-        Made once (:meth:`Conditioning.scatter_table`) for the state ``cond`` was built from,
-        then kept current by :meth:`_learn`; any other change (remove, merge, reset, a prior, a
-        new accumulator) changes the accumulator's version, and the next prediction makes it
-        anew.
+        Made once (:meth:`Conditioning.basis_rows`) for the state ``cond`` was built from, then
+        kept current by :meth:`_learn`; any other change (remove, merge, reset, a prior change,
+        a new accumulator) changes the accumulator's version, and the next prediction makes it
+        anew. None with no degrees of freedom, and with a prior and forgetting.
         """
         k = self._kept_now(n_steps)
         if k is not None:
             return k[3]
         rg = self._rg
-        if rg.has_prior or rg.dof <= 0.0 or cond.version != rg.version:
+        if rg.dof <= 0.0 or cond.version != rg._version:
             return None
-        rt = np.ascontiguousarray(cond.scatter_table(self.promp, n_steps).T)
-        self._kept = [rg, rg.version, n_steps, rt, None]
+        if rg.has_prior and rg.forgetting != 1.0:
+            return None
+        rt = cond.basis_rows(self.promp.basis_matrix(n_steps))
+        self._kept = [rg, rg._version, n_steps, rt, None]
         return rt
 
-    def _kept_variances(self, cond: Conditioning, n_steps: int) -> NDArray[np.float64] | None:
-        """The kept ``V`` at ``n_steps`` (made once as ``Q @ triangles``), or None."""
+    def _kept_quad(self, cond: Conditioning, n_steps: int) -> NDArray[np.float64] | None:
+        """The kept ``quad`` at ``n_steps`` (``V`` made once as ``Q @ triangles``), or None."""
         k = self._kept_now(n_steps)
         if k is None or cond.version != k[1]:
             return None
-        if k[4] is None:
+        quad = k[4]
+        if quad is None:
             q = self.promp.basis_pairs(n_steps)
             if q is None:
                 return None
-            k[4] = q @ cond.triangles()[0]
-        return k[4]
+            quad = k[4] = _quad_rows((q @ cond.triangles()[0]).reshape(-1), k[3])
+        return quad
 
     def partial_fit(self, trajectory, context: ArrayLike) -> ContextualProMP:
         """Learn one demonstration: eq. 4, then the Welford update of eqs. 18-20; O(d^2).
@@ -859,15 +889,58 @@ class ContextualProMP:
             ValueError: if there is nothing to remove or the pair was not learned (the model is
                 then unchanged).
         """
-        self._rg.remove(self._sample(trajectory, context))
-        self._cond = None
+        self._unlearn(self._sample(trajectory, context))
         return self
 
     def remove_weights(self, weights: ArrayLike, context: ArrayLike) -> ContextualProMP:
         """Undo one :meth:`partial_fit_weights`."""
-        self._rg.remove(np.concatenate([self.check_weights(weights), self._context(context)]))
-        self._cond = None
+        self._unlearn(np.concatenate([self.check_weights(weights), self._context(context)]))
         return self
+
+    def _unlearn(self, x: NDArray[np.float64]) -> None:
+        """The inverse of :meth:`_learn` (the accumulator's exact downdate), kept rows too.
+
+        With ``delta = x - mu``, ``k = kappa0 + n`` before the removal and ``b = k / (k - 1)``:
+        ``Psi_n <- (Psi_n - b delta delta^T) / lambda`` and ``mu <- mu - delta / (k - 1)``
+        (eqs. 18-19 solved for the previous state), so ``R_wc <- (R_wc - b p delta_c^T) /
+        lambda``, ``R_mu <- R_mu - p / (k - 1)`` and ``V <- (V - b p^2) / lambda``. The kept
+        statistics are dropped when the removal empties the data or the degrees of freedom.
+        """
+        rg = self._rg
+        k = self._kept_now()
+        if k is None:
+            rg.remove(x)
+            self._cond = self._kept = None
+            return
+        lam = rg.forgetting
+        k0 = rg._prior_strength
+        kn = k0 + rg._n
+        mu = rg.mean if k0 > 0.0 else rg._mean  # (the removal replaces the array)
+        rg.remove(x)  # raises if x is not held: nothing has changed then
+        self._cond = None
+        if rg._n <= 0.0 or rg.dof <= 0.0 or (k0 > 0.0 and lam != 1.0):
+            self._kept = None
+            return
+        nw, nc = self.n_weights, self.n_context
+        delta = x - mu
+        p = self.promp.basis_matrix(k[2]) @ delta[:nw].reshape(self.n_dims, self.n_basis).T
+        b = kn / (kn - 1.0)
+        coef = np.empty(nc + 1)  # -[b delta_c; 1 / (k - 1)]
+        np.multiply(delta[nw:], -b, out=coef[:nc])
+        coef[nc] = -1.0 / (kn - 1.0)
+        rt = k[3] + np.multiply.outer(coef, p.reshape(-1))
+        if lam != 1.0:
+            rt[:nc] /= lam
+        rt.setflags(write=False)
+        quad = k[4]
+        if quad is not None:
+            p *= p
+            p *= b
+            v = np.subtract(quad[0], p.reshape(-1))
+            if lam != 1.0:
+                v /= lam
+            quad = _quad_rows(v, rt)
+        self._kept = [rg, rg._version, k[2], rt, quad]
 
     def reset(self) -> ContextualProMP:
         """Forget every demonstration (the prior stays). Returns self."""
@@ -890,10 +963,13 @@ class ContextualProMP:
         return cond
 
     def _build_conditioning(self) -> Conditioning:
-        self.require_fitted()
+        rg = self._rg
+        if not rg.is_fitted:
+            self.require_fitted()
+        promp = self.promp
         try:
-            cond = Conditioning(self._rg.snapshot(), self.n_dims, self.n_basis, self.context_jitter)
-            cond.version = self._rg.version
+            cond = Conditioning(rg.snapshot(), promp.n_dims, promp.n_basis, self.context_jitter)
+            cond.version = rg._version
             return cond
         except np.linalg.LinAlgError as err:
             raise SingularContextError(
@@ -951,55 +1027,61 @@ class ContextualProMP:
         if via_points:
             terms = cond.for_steps(self.promp, n_steps)
             return self._predict_via(c, cond, terms, via_points, evidence=False)[0]
-        terms = cond.for_steps(self.promp, n_steps, self._kept_table(cond, n_steps))
-        mean, dz = self._mean(c, cond, terms, out)
+        terms = cond._steps.get(n_steps)
+        if terms is None:
+            terms = cond.for_steps(self.promp, n_steps, self._kept_rows(cond, n_steps))
+        mean, y = self._mean(c, cond, terms, out)
         promp = self.promp
         return TrajectoryDistribution.lazy(
             terms.psi,
             promp.n_dims,
             promp.noise_var,
             mean=mean,
-            weight_mean_fn=lambda: cond.mu_w + dz @ cond.explained,
+            weight_mean_fn=lambda: cond.mu_w + y @ cond.rows,  # mu_w + K (c - mu_c), eq. 12
             weight_cov_fn=cond.cond_cov,
-            std_fn=lambda: cond.std(promp, terms, self._kept_variances(cond, n_steps)),
+            std_fn=lambda: cond.std(promp, terms, self._kept_quad(cond, n_steps)),
         )
 
     def _mean(
         self, c, cond: Conditioning, terms: StepTerms, out
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The mean trajectory (eqs. 12 and 16) from the cached terms, and ``c - mu_c``.
+        """The mean trajectory (eqs. 12 and 16) from the cached terms, and ``A_s^-1 (c - mu_c)``.
 
-        One product of the step table with ``[L^-1 (c - mu_c); 1]`` (``c1``, a new array: the
-        lazy weight mean never sees the caller's ``c``); returns the whitened ``L^-1 (c - mu_c)``.
+        One product of the step rows with ``[A_s^-1 (c - mu_c); 1]`` (``c1``, a new array: the
+        lazy weight mean never sees the caller's ``c``); returns its first ``C`` entries ``y``
+        (``K (c - mu_c) = Psi_n,wc y``).
         """
         n_steps, d = terms.psi.shape[0], self.n_dims
         nc = self.n_context
-        table = terms.table
+        rows = terms.rows
         if c.ndim == 1:
-            c1 = np.empty(nc + 1)
-            np.matmul(c - cond.mu_c, cond._whiten_t, out=c1[:nc])
-            c1[nc] = 1.0
-            _warn_if_far(math.hypot(*c1.tolist()[:nc]))  # 0.2 us, Python floats
+            dc = [x - m for x, m in zip(c.tolist(), cond._mu_c_f, strict=True)]
+            y = cond.solve(dc)  # Python floats: a few us less than numpy for C <= 3
+            _warn_if_far(math.sqrt(max(small.dot(dc, y), 0.0) / cond._scale))
+            y.append(1.0)
+            c1 = np.array(y)
             if out is None:
-                mean = (c1 @ table).reshape(n_steps, d)
+                mean = (c1 @ rows).reshape(n_steps, d)
                 mean.setflags(write=False)
             else:
                 mean = self._check_out(out, (n_steps, d))
-                np.matmul(c1, table, out=mean.reshape(-1))
+                np.matmul(c1, rows, out=mean.reshape(-1))
             return mean, c1[:nc]
         b = c.shape[0]
         shape = (b, n_steps, d)
         c1 = np.empty((b, nc + 1))
-        np.matmul(c - cond.mu_c, cond._whiten_t, out=c1[:, :nc])
+        dc = c - cond.mu_c
+        np.matmul(dc, np.array(cond._ainv), out=c1[:, :nc])  # (A_s^-1 symmetric)
         c1[:, nc] = 1.0
         if b:
-            _warn_if_far(math.sqrt(float(np.einsum("bc,bc->b", c1[:, :nc], c1[:, :nc]).max())))
+            far = float(np.einsum("bc,bc->b", dc, c1[:, :nc]).max()) / cond._scale
+            _warn_if_far(math.sqrt(max(far, 0.0)))
         if out is None:
-            mean = (c1 @ table).reshape(shape)
+            mean = (c1 @ rows).reshape(shape)
             mean.setflags(write=False)
         else:
             mean = self._check_out(out, shape)
-            np.matmul(c1, table, out=mean.reshape(b, -1))
+            np.matmul(c1, rows, out=mean.reshape(b, -1))
         return mean, c1[:, :nc]
 
     def _predict_via(
@@ -1012,7 +1094,7 @@ class ContextualProMP:
         evidence: bool,
     ) -> tuple[TrajectoryDistribution, NDArray[np.float64] | float | None]:
         """``p(tau | c, via points)`` and ``log p(via points | c)`` (O(m d^2), no eigh)."""
-        z = (c - cond.mu_c) @ cond._whiten_t
+        z = (c - cond.mu_c) @ cond.whiten_t
         _warn_if_far(math.sqrt(float(np.max(np.sum(z * z, axis=-1)))))
         obs = via_point_blocks(self.promp.basis, self.n_dims, list(via_points))
         wm, wc_fn, log_ev = observe_blocks(
@@ -1086,8 +1168,11 @@ class ContextualProMP:
         )
         out.n_context = self.n_context
         out.context_jitter = self.context_jitter
-        out._rg = self._rg.copy()
+        out._rg = rg = self._rg.copy()
         out._cond = None
+        k = self._kept_now()
+        if k is not None:  # (read-only arrays, replaced by every update: shared)
+            out._kept = [rg, rg._version, k[2], k[3], k[4]]
         return out
 
     def to_state(self) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]]]:

@@ -178,12 +178,16 @@ class Moments:
     __slots__ = ("n", "dof", "mean", "_data_mean", "_scatter", "_k0", "_m0", "_s0", "__weakref__")
 
     def __init__(self, rg: RunningGaussian):
-        self.n = rg.n
-        self.dof = rg.dof
-        self.mean = readonly(rg.mean)
-        self._data_mean = rg._mean.copy() if rg.has_prior else self.mean  # (equal without)
+        self.n = n = rg._n
+        k0 = self._k0 = rg._prior_strength
+        self.dof = k0 + max(n - 1.0, 0.0)  # (as RunningGaussian.dof)
+        if k0 > 0.0:
+            self.mean = readonly(rg.mean)
+            self._data_mean = rg._mean.copy()
+        else:
+            self.mean = self._data_mean = readonly(rg._mean.copy())
         self._scatter = rg._scatter
-        self._k0, self._m0, self._s0 = rg.prior_strength, rg.prior_mean, rg.prior_cov
+        self._m0, self._s0 = rg._prior_mean, rg._prior_cov
 
     @property
     def has_prior(self) -> bool:
@@ -201,24 +205,55 @@ class Moments:
         d = self._scatter.shape[0]
         if self.dof <= 0.0:
             return np.zeros((stop - start, d))
-        out = self._scatter[start:stop].copy()
         if self._k0 > 0.0:
-            out += self._k0 * self._s0[start:stop]
-            pd = self._prior_delta()
-            if pd is not None:
-                out += pd[0] * np.multiply.outer(pd[1][start:stop], pd[1])
+            out = self._posterior_rows(start, stop)
+        else:
+            out = self._scatter[start:stop].copy()
         out /= self.dof
+        return out
+
+    def _posterior_rows(self, start: int, stop: int) -> NDArray[np.float64]:
+        """Rows of the posterior scatter ``kappa0 S0 + S + beta (xbar - m0)(xbar - m0)^T``."""
+        out = self._k0 * self._s0[start:stop]
+        out += self._scatter[start:stop]
+        pd = self._prior_delta()
+        if pd is not None:
+            out += pd[0] * np.multiply.outer(pd[1][start:stop], pd[1])
         return out
 
     def scaled_rows(self, start: int) -> tuple[NDArray[np.float64], float]:
         """``(rows, scale)``: ``rows * scale`` are the covariance rows ``start:`` (all columns).
 
-        Without a prior a view of the scatter's rows (no copy; do not write to it) and
-        ``scale = 1 / dof``; otherwise the computed rows (:meth:`cov_rows`) and 1.
+        ``rows`` are the posterior scatter's and ``scale = 1 / dof``: without a prior a view of
+        the data scatter's rows (no copy; do not write to it), with one the computed rows (a new
+        array). With no degrees of freedom: zeros and 1.
         """
-        if self._k0 == 0.0 and self.dof > 0.0:
+        if self.dof <= 0.0:
+            return self.cov_rows(start, self._scatter.shape[0]), 1.0
+        if self._k0 == 0.0:
             return self._scatter[start:], 1.0 / self.dof
-        return self.cov_rows(start, self._scatter.shape[0]), 1.0
+        return self._posterior_rows(start, self._scatter.shape[0]), 1.0 / self.dof
+
+    def scaled_block(self, start: int) -> tuple[list[list[float]], float]:
+        """``(rows, scale)`` of the trailing block ``[start:, start:]``, like :meth:`scaled_rows`.
+
+        As rows of Python floats (a few numbers: the context block of conditioning), computed
+        from the ``(d - start)^2`` entries only.
+        """
+        dof = self.dof
+        if dof <= 0.0:
+            d = self._scatter.shape[0] - start
+            return [[0.0] * d for _ in range(d)], 1.0
+        block = self._scatter[start:, start:]
+        if self._k0 == 0.0:
+            return block.tolist(), 1.0 / dof
+        out = self._k0 * self._s0[start:, start:]
+        out += block
+        pd = self._prior_delta()
+        if pd is not None:
+            dc = pd[1][start:]
+            out += pd[0] * np.multiply.outer(dc, dc)
+        return out.tolist(), 1.0 / dof
 
     def cov(self) -> NDArray[np.float64]:
         """The whole ``(d, d)`` covariance (a new array)."""
@@ -243,12 +278,15 @@ class Moments:
     def scaled_entries(self, flat: NDArray[np.intp]) -> tuple[NDArray[np.float64], float]:
         """``(entries, scale)`` with ``entries * scale`` the covariance entries at ``flat``.
 
-        Without a prior the scatter's entries and ``1 / dof`` (one gather, no division); else
-        :meth:`cov_entries` and 1.
+        The posterior scatter's entries and ``1 / dof`` (without a prior one gather of the data
+        scatter, no division); with no degrees of freedom :meth:`cov_entries` and 1.
         """
-        if self._k0 == 0.0 and self.dof > 0.0:
-            return self._scatter.reshape(-1).take(flat), 1.0 / self.dof
-        return self.cov_entries(flat), 1.0
+        dof = self.dof
+        if dof <= 0.0:
+            return self.cov_entries(flat), 1.0
+        if self._k0 == 0.0:
+            return self._scatter.reshape(-1).take(flat), 1.0 / dof
+        return self._posterior_entries(flat), 1.0 / dof
 
     def cov_entries(self, flat: NDArray[np.intp]) -> NDArray[np.float64]:
         """The covariance entries at flat indices ``i * d + j`` (any shape), in O(flat.size).
@@ -258,6 +296,12 @@ class Moments:
         """
         if self.dof <= 0.0:
             return np.zeros(flat.shape)
+        out = self._posterior_entries(flat)
+        out /= self.dof
+        return out
+
+    def _posterior_entries(self, flat: NDArray[np.intp]) -> NDArray[np.float64]:
+        """The posterior scatter's entries at ``flat`` (the data scatter's without a prior)."""
         out = self._scatter.reshape(-1).take(flat)
         if self._k0 > 0.0:
             out += self._k0 * self._s0.reshape(-1).take(flat)
@@ -265,7 +309,6 @@ class Moments:
             if pd is not None:
                 d = self._scatter.shape[0]
                 out += pd[0] * pd[1].take(flat // d) * pd[1].take(flat % d)
-        out /= self.dof
         return out
 
 

@@ -85,3 +85,19 @@ def _factor_lapack(a: Rows, rtol: float) -> tuple[Rows, Rows, Rows] | None:
     if info != 0:  # pragma: no cover - the pivots were checked positive
         return None
     return chol.tolist(), inv.tolist(), (inv.T @ inv).tolist()
+
+
+def matvec(a: Rows, v: list[float]) -> list[float]:
+    """``a @ v`` for a small matrix given as rows of floats, in floats."""
+    if len(v) == 2:
+        (a11, a12), (a21, a22) = a
+        v1, v2 = v
+        return [a11 * v1 + a12 * v2, a21 * v1 + a22 * v2]
+    return [sum(x * y for x, y in zip(r, v, strict=True)) for r in a]
+
+
+def dot(u: list[float], v: list[float]) -> float:
+    """``u . v`` of two short lists of floats."""
+    if len(u) == 2:
+        return u[0] * v[0] + u[1] * v[1]
+    return sum(x * y for x, y in zip(u, v, strict=True))
