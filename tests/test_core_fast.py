@@ -328,6 +328,11 @@ class Session:
         self.model.partial_fit_weights(self.model.trajectory_weights(tau), c)
         self.learned.append(pair)
 
+    def op_undo(self):  # learn one and remove it again: exact with forgetting too
+        pair = self.take(1)[0]
+        self.model.partial_fit(*pair)
+        self.model.remove(*pair)
+
     def op_remove(self):
         if len(self.learned) > self.args[1] + 2 and self.forgetting == 1.0:
             self.model.remove(*self.learned.pop(int(self.rng.integers(len(self.learned)))))
@@ -373,7 +378,7 @@ def check_against_fresh(model, c, n_steps):
     np.testing.assert_allclose(d.std, std, rtol=1e-7, atol=1e-9)
 
 
-OPS = ["fit", "fit_weights", "remove", "prior", "no_prior", "merge", "load", "copy", "reset"]
+OPS = ["fit", "fit_weights", "undo", "remove", "prior", "no_prior", "merge", "load", "copy", "reset"]
 
 
 @SETTINGS
@@ -406,3 +411,42 @@ def test_kept_basis_statistics_follow_every_change(
         else:
             getattr(session, f"op_{op}")()
         check_against_fresh(session.model, c, n_steps)
+
+
+@SETTINGS
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    rho=st.sampled_from([0.0, 0.9, 0.99999]),
+    units=st.sampled_from([1e-3, 1.0, 1e5]),
+    prior=st.booleans(),
+    teach_by=st.sampled_from(["update", "undo", "copy"]),
+)
+@example(seed=1, rho=0.99999, units=1e5, prior=True, teach_by="copy")
+def test_kept_statistics_stay_exact_for_collinear_and_badly_scaled_contexts(
+    seed, rho, units, prior, teach_by
+):
+    """The kept posterior statistics (``V - r^T A_s^-1 r`` from kept products) lose no accuracy.
+
+    Two context coordinates correlated by ``rho`` (up to 0.99999, where ``A_s^-1`` amplifies
+    rounding most) and in units ``units`` apart: after each teaching step (an update, an update
+    undone, or an update of a copy, as the teaching session makes it) the prediction with the kept
+    statistics equals a fresh model's (no kept statistics: the Cholesky path) to 1e-10.
+    """
+    rng = np.random.default_rng(seed)
+    trajs, contexts = demos(rng, 30, 2, 2)
+    contexts[:, 1] = units * (rho * contexts[:, 0] + np.sqrt(1 - rho**2) * contexts[:, 1])
+    model = ContextualProMP(2, 2, n_basis=6)
+    if prior:
+        model.set_prior(weight_std=0.5, context_std=[1.0, units], strength=0.5)
+    model.fit(trajs[:10], contexts[:10])
+    c = contexts[0] + np.array([0.1, 0.1 * units])
+    model.predict(c, 40).std  # noqa: B018 - the kept statistics are made here
+    for tau, ctx in zip(trajs[10:], contexts[10:], strict=True):
+        if teach_by == "copy":
+            model = model.copy()
+        model.partial_fit(tau, ctx)
+        if teach_by == "undo":
+            model.remove(tau, ctx)
+            model.partial_fit(tau, ctx)
+        assert model._kept_now(40) is not None  # the kept path is what is tested
+        check_against_fresh(model, c, 40)

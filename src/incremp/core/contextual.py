@@ -237,6 +237,9 @@ class Conditioning:
         one product with these weights.
         """
         a, scale = self._ainv, self._scale
+        if len(a) == 2:  # (the common case, unrolled)
+            (a11, a12), (_, a22) = a
+            return [scale, -scale * a11, -2.0 * scale * a12, -scale * a22]
         w = [scale]
         for i, r in enumerate(a):
             w.append(-scale * r[i])

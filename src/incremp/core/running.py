@@ -244,16 +244,19 @@ class Moments:
         if dof <= 0.0:
             d = self._scatter.shape[0] - start
             return [[0.0] * d for _ in range(d)], 1.0
-        block = self._scatter[start:, start:]
-        if self._k0 == 0.0:
-            return block.tolist(), 1.0 / dof
-        out = self._k0 * self._s0[start:, start:]
-        out += block
-        pd = self._prior_delta()
-        if pd is not None:
-            dc = pd[1][start:]
-            out += pd[0] * np.multiply.outer(dc, dc)
-        return out.tolist(), 1.0 / dof
+        block = self._scatter[start:, start:].tolist()
+        k0 = self._k0
+        if k0 == 0.0:
+            return block, 1.0 / dof
+        n = self.n
+        beta = k0 * n / (k0 + n) if n > 0.0 else 0.0
+        dc = [x - m for x, m in zip(self._data_mean[start:].tolist(), self._m0[start:].tolist())]
+        s0 = self._s0[start:, start:].tolist()
+        for i, row in enumerate(block):  # k0 S0 + S + beta (xbar - m0)(xbar - m0)^T, as cov_rows
+            bi = beta * dc[i]
+            for j in range(len(row)):
+                row[j] = k0 * s0[i][j] + row[j] + bi * dc[j]
+        return block, 1.0 / dof
 
     def cov(self) -> NDArray[np.float64]:
         """The whole ``(d, d)`` covariance (a new array)."""
@@ -459,7 +462,11 @@ class RunningGaussian:
         if not self.has_prior:
             return self._mean.copy()
         k0, n = self._prior_strength, self._n
-        return (k0 * self._prior_mean + n * self._mean) / (k0 + n)
+        out = np.multiply(self._prior_mean, k0)
+        if n > 0.0:
+            out += n * self._mean
+        out /= k0 + n
+        return out
 
     @property
     def scatter(self) -> NDArray[np.float64]:
