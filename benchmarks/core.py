@@ -28,14 +28,16 @@ steps; then:
 
 * ``predict mean`` / ``mean+std``: ``model.predict(c, 100)`` with the cache warm;
 * ``cold mean`` / ``cold predict``: the mean (mean + std) on the first call after an update
-  (``clear_cache()``, as every update does; the basis-space statistics ``partial_fit`` keeps
-  current stay, as after a real update); ``cold, rebuilt``: the same after a change that drops
-  them (a ``remove``, merge, prior change or load), which makes them anew;
+  (``clear_cache()``, as every update does; the basis-space statistics ``partial_fit`` and
+  ``remove`` keep current stay, as after a real update); ``cold predict, prior``: the same for
+  a model with a prior (as every ``incremp.suite`` model has); ``cold, rebuilt``: the same
+  after a change that drops them (a merge, prior change or load), which makes them anew;
 * ``numpy floor`` / ``(mean)``: the issue's one matmul per cached term on preallocated operands
   (:func:`floor`): ``Psi @ mu_w``, ``Psi @ K`` and for the std the batched ``Psi @ Sigma_dd``;
 * ``partial_fit``: one 100-step demonstration (eq. 4, eqs. 18-20 and the update of the kept
   basis-space statistics); ``fit + predict``: it and the next ``predict`` (mean + std), one
-  teaching step;
+  teaching step; ``accept``: ``copy()`` + ``partial_fit`` + ``predict``, as the teaching
+  session applies an accepted demonstration to a copy of the model (with a prior);
 * ``via point``: ``ProMP.condition([ViaPoint])`` + the conditioned mean trajectory, against
   movement_primitives' ``condition_position`` (which forms the posterior mean and covariance)
   on the same weight distribution; ``via point + cov``: ours plus the posterior weight
@@ -171,9 +173,24 @@ def model_figures(model, trajs, contexts, number: int, repeat: int) -> dict[str,
     def cold():
         return both(model.clear_cache())
 
-    def rebuilt():  # what a remove / merge / prior change / load leaves: no kept statistics
+    def rebuilt():  # what a merge / prior change / load leaves: no kept statistics
         model._kept = None
         return both(model.clear_cache())
+
+    # the same model with a prior, taught the same demonstrations (as incremp.suite makes them)
+    with_prior = ContextualProMP(model.n_dims, model.n_context, n_basis=model.n_basis)
+    with_prior.set_prior(weight_std=1.0, context_std=1.0, strength=0.5).fit(trajs, contexts)
+    with_prior.predict(c, N_STEPS).std  # noqa: B018 - its kept statistics
+
+    def cold_prior():
+        return both(with_prior.clear_cache())
+
+    held = [with_prior.copy()]
+
+    def accept():  # TeachingSession: copy-on-accept, one demonstration, the next prediction
+        new = held[0].copy().partial_fit(tau, ctx)
+        held[0] = new
+        return both(new)
 
     floor_mean, floor_all = floor(model, N_STEPS, std=False), floor(model, N_STEPS)
     learner = model.copy()
@@ -190,10 +207,13 @@ def model_figures(model, trajs, contexts, number: int, repeat: int) -> dict[str,
         "cold predict": lambda: measure(cold, few, repeat),
         "numpy floor": lambda: measure(floor_all, number, repeat),
         "x cold / numpy floor": lambda: paired(floor_all, cold, few, few, runs),
+        "cold predict, prior": lambda: measure(cold_prior, few, repeat),
+        "x cold prior / floor": lambda: paired(floor_all, cold_prior, few, few, runs),
         "cold, rebuilt": lambda: measure(rebuilt, few, repeat),
         "x rebuilt / numpy floor": lambda: paired(floor_all, rebuilt, few, few, runs),
         "partial_fit": lambda: measure(lambda: learner.partial_fit(tau, ctx), number, repeat),
         "fit + predict": lambda: measure(lambda: both(learner.partial_fit(tau, ctx)), few, repeat),
+        "accept, prior": lambda: measure(accept, few, repeat),
         "10k contexts": lambda: measure(lambda: model.predict(batch, N_STEPS).mean, 2, repeat),
     }
 
@@ -324,7 +344,8 @@ def summary(r: dict[str, tuple], column: int) -> str:
     gmr = r["gmr condition"][column][1][0] / r["predict mean"][column][1][0]
     return (
         f"cold / numpy floor {ratio('x cold / numpy floor')} (mean + std), "
-        f"{ratio('x cold mean / floor')} (mean), {ratio('x rebuilt / numpy floor')} (rebuilt);"
+        f"{ratio('x cold prior / floor')} (with a prior), {ratio('x cold mean / floor')} (mean),"
+        f" {ratio('x rebuilt / numpy floor')} (rebuilt);"
         f" via point {ratio('x mp / via point')} faster than movement_primitives "
         f"({ratio('x mp / via point + cov')} with the covariance); predict {gmr:.0f}x faster "
         "than gmr (cpu)"

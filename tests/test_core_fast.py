@@ -378,7 +378,10 @@ def check_against_fresh(model, c, n_steps):
     np.testing.assert_allclose(d.std, std, rtol=1e-7, atol=1e-9)
 
 
-OPS = ["fit", "fit_weights", "undo", "remove", "prior", "no_prior", "merge", "load", "copy", "reset"]
+OPS = [
+    *("fit", "fit_weights", "undo", "remove", "prior", "no_prior"),
+    *("merge", "load", "copy", "reset"),
+]
 
 
 @SETTINGS

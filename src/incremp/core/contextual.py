@@ -226,7 +226,7 @@ class Conditioning:
         return w
 
     def solve(self, dc: list[float]) -> list[float]:
-        """``A_s^-1 dc`` for ``dc = c - mu_c`` given as floats (``A_s = (Sigma_cc + J) / scale``)."""
+        """``A_s^-1 dc`` for ``dc = c - mu_c`` as floats (``A_s = (Sigma_cc + J) / scale``)."""
         return small.matvec(self._ainv, dc)
 
     def quad_weights(self) -> list[float]:
@@ -430,7 +430,9 @@ def _quad_rows(v: NDArray[np.float64], rt: NDArray[np.float64]) -> NDArray[np.fl
     return quad
 
 
-def basis_rows(psi: NDArray[np.float64], rows: NDArray[np.float64], n_dims: int) -> NDArray[np.float64]:
+def basis_rows(
+    psi: NDArray[np.float64], rows: NDArray[np.float64], n_dims: int
+) -> NDArray[np.float64]:
     """``(k, T D)``: each of ``k`` weight rows ``(k, D N)`` mapped through ``Psi`` per DoF.
 
     Entry ``[j, t D + d]`` is ``psi_t^T rows[j, d N : (d + 1) N]`` (time-major, as a step

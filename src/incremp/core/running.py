@@ -250,7 +250,7 @@ class Moments:
             return block, 1.0 / dof
         n = self.n
         beta = k0 * n / (k0 + n) if n > 0.0 else 0.0
-        dc = [x - m for x, m in zip(self._data_mean[start:].tolist(), self._m0[start:].tolist())]
+        dc = (self._data_mean[start:] - self._m0[start:]).tolist()
         s0 = self._s0[start:, start:].tolist()
         for i, row in enumerate(block):  # k0 S0 + S + beta (xbar - m0)(xbar - m0)^T, as cov_rows
             bi = beta * dc[i]
