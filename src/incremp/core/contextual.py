@@ -144,11 +144,11 @@ class StepTerms:
 class Conditioning:
     """Everything conditioning on a context needs, for one model state (immutable).
 
-    Built from the context rows of the joint covariance only (a view of the scatter without a
-    prior: the scale ``1 / dof`` cancels in ``K`` and is a square root in ``B``), with the
-    ``C x C`` factorization in plain floats (:func:`incremp.core.small.factor`); the weight
-    blocks are read from the state's :class:`~incremp.core.running.Moments` snapshot when first
-    needed.
+    Built from the ``C x C`` context block of the posterior scatter only, factorized in plain
+    floats (:func:`incremp.core.small.factor`; the scale ``1 / dof`` cancels in ``K`` and is a
+    square root in ``B``); the context rows (:attr:`rows`, a view of the scatter without a
+    prior) and the weight blocks are read from the state's
+    :class:`~incremp.core.running.Moments` snapshot when first needed.
 
     Attributes:
         mu_w: ``(n_weights,)`` ``mu_w``.
