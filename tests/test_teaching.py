@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -338,6 +338,8 @@ def plans_and_limits(draw):
 
 @settings(max_examples=200, deadline=None)
 @given(plans_and_limits(), st.sampled_from([0.0, 0.01, 0.05, 0.2]))
+# a denormal excess, whose smoothed cover rounds to 0 (it was left outside: found by hypothesis)
+@example((np.array([[-5e-324], [0.0]]), np.array([[0.0, 1.0]])), 0.01)
 def test_the_projection_lies_inside_the_limits(case, smoothing):
     q, lim = case
     out, report = project_into_limits(q, lim, dt=0.01, smoothing_time=smoothing)

@@ -151,7 +151,8 @@ def project_into_limits(
         return q, None
     half = max(0, int(round(float(smoothing_time) / float(dt))))
     c_over, c_under = (_cover(e, half) if half else e for e in (over, under))
-    moved = (c_over > 0) | (c_under > 0)
+    # (a point outside is always moved: the cover of a denormal excess can round to 0)
+    moved = (c_over > 0) | (c_under > 0) | (excess > 0)
     out = np.where(moved, np.clip(q - c_over + c_under, lo, hi), q)
     per_joint = excess.max(axis=0)
     report = LimitProjection(
