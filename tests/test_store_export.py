@@ -635,8 +635,11 @@ def test_cli_export_force_and_import_messages(taught, tmp_path, capsys):
     assert not new_store.exists()  # refused before a store was created
     with open_store(taught, read_only=True) as store:
         store.model("reach").save(tmp_path / "model.npz")
+    # a bare model file is imported as a skill only under a name (test_store_model_import.py)
     assert main(["skills", "import", str(tmp_path / "model.npz"), "--store", str(new_store)]) == 2
-    assert "not a skill export" in capsys.readouterr().err
+    assert "is a model file (model.save): it has no skill name; pass --name" in (
+        capsys.readouterr().err
+    )
     assert not new_store.exists()
 
 

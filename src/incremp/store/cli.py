@@ -27,10 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from incremp import progress
-from incremp.errors import printable
+from incremp.errors import StoreError, printable
 from incremp.store import default_store_path, open_store
 from incremp.store.export import FORMATS, check_import_file, export, import_npz
 from incremp.store.location import redact
+from incremp.store.modelimport import check_fits, import_model, read_model
+from incremp.store.scene import scene_names
 from incremp.store.skills import REBUILD_TOLERANCE, SkillInfo, SkillStore
 from incremp.teaching.protocols import Score
 
@@ -146,13 +148,34 @@ def add_parser(sub) -> None:
     s = skills.add_parser(
         "import",
         parents=[common],
-        help="add a skill from an npz export",
-        description="Create a skill from a file written by 'export --format "
-        "npz', replaying its demonstrations onto its prior; refused unless the "
-        "result equals the exported model.",
+        help="add a skill from an npz export or a model.npz saved in a script",
+        description="FILE is either a file written by 'export --format npz' (a new skill: "
+        "its demonstrations replayed onto its prior; refused unless the result equals the "
+        "exported model), or a model file written by ContextualProMP.save / "
+        "ContextualMixture.save: then --name is needed, and the model becomes a new skill "
+        "taught in --scenario (its sizes are checked against it) or, if the skill exists, its "
+        "new version (a new snapshot; 'restore' brings the old one back).",
     )
-    s.add_argument("file", type=Path, help="the .npz export")
-    s.add_argument("--name", default=None, help="name of the new skill (default: the exported one)")
+    s.add_argument("file", type=Path, help="the .npz export or model file")
+    s.add_argument(
+        "--name",
+        default=None,
+        help="name of the skill (default for an export: the exported one; needed for a "
+        "model file: a new skill, or an existing one to give a new version)",
+    )
+    s.add_argument(
+        "--scenario",
+        default=None,
+        choices=scene_names(),
+        help="model file only: the scenario the new skill is taught in (its n_dims and "
+        "n_context must fit)",
+    )
+    s.add_argument(
+        "--robot",
+        default=None,
+        help="model file only: the robot of a new skill (default: the scenario's console "
+        "robot: arm for ladder, else the scenario's name)",
+    )
     progress.add_argument(s)
     s.set_defaults(func=_import)
 
@@ -379,7 +402,7 @@ def _snapshot_table(snaps, actives, scores) -> None:
     rows = [("SNAPSHOT", "KIND", "CHANGE", "PARENT", "HOLDS", "SCORE", "CREATED", "NOTE")]
     for s in snaps:
         change = {
-            "prior": "",
+            "prior": "" if s.parent_id is None else f"new model (replaces {s.parent_id})",
             "update": f"+demo {s.demonstration_id}",
             "undo": f"-demo {s.demonstration_id}",
             "restore": f"=snapshot {s.target_id}",
@@ -454,7 +477,14 @@ def _export(args: argparse.Namespace) -> int:
 
 def _import(args: argparse.Namespace) -> int:
     path = args.store if args.store is not None else default_store_path()
-    check_import_file(args.file)  # a non-npz, damaged or oversized file: before opening the store
+    # a non-npz, damaged or oversized file: before opening the store
+    if check_import_file(args.file) == "model":
+        return _import_model(args, path)
+    if args.scenario is not None or args.robot is not None:
+        raise StoreError(
+            f"{args.file} is a skill export: it carries its own scenario and robot; leave "
+            "--scenario and --robot out (they are for a model file from model.save)"
+        )
     with open_store(path, create=True) as store:
         name = import_npz(store, args.file, name=args.name, show_progress=_show_progress(args))
         info = store.skill(name)
@@ -462,4 +492,43 @@ def _import(args: argparse.Namespace) -> int:
         f"imported skill {name!r} into {store.path}: {info.n_demonstrations} demonstrations, "
         f"head snapshot {info.head_id}"
     )
+    return 0
+
+
+#: The ``incremp teach`` robot that teaches a scenario in the console.
+_CONSOLES = {"particle": "particle", "ladder": "arm"}
+
+
+def _import_model(args: argparse.Namespace, path) -> int:
+    if args.name is None:
+        raise StoreError(
+            f"{args.file} is a model file (model.save): it has no skill name; pass --name NAME "
+            "(a new skill, with --scenario; or an existing one to give a new version)"
+        )
+    model = read_model(args.file)  # damaged, bombs, inconsistent: before the store is opened
+    if args.scenario is not None:
+        check_fits(model, args.scenario, args.file)
+    with open_store(path, create=True) as store:
+        done = import_model(
+            store, args.file, name=args.name, scenario=args.scenario, robot=args.robot
+        )
+        info = store.skill(done.name)
+        where = store.path
+    what = f"{args.file.name} ({done.model_class}, {done.n_samples:g} samples)"
+    if done.new_skill:
+        print(
+            f"imported {what} as skill {printable(done.name)!r} (scenario "
+            f"{done.scene or '-'}, robot {printable(info.robot)}) into {where}: snapshot "
+            f"{done.snapshot.id}"
+        )
+    else:
+        print(
+            f"imported {what} as a new version of skill {printable(done.name)!r}: snapshot "
+            f"{done.snapshot.id} replaces snapshot {done.replaced} (bring it back with: "
+            f"incremp skills restore {printable(done.name)} {done.replaced})"
+        )
+    console = _CONSOLES.get(done.scene)
+    if console is not None and info.robot == console:
+        store_arg = "" if args.store is None else f" --store {printable(str(where))}"
+        print(f"teach on with: incremp teach {console} --skill {printable(done.name)}{store_arg}")
     return 0

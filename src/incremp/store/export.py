@@ -52,7 +52,7 @@ import numpy as np
 from incremp.core import modelfile
 from incremp.errors import ModelFileError, StoreError, UnknownNameError
 from incremp.progress import progress
-from incremp.store import models
+from incremp.store import history, models
 from incremp.store.scene import SceneColumns, columns, scene_of
 from incremp.store.skills import Demonstration, IterationRecord, SkillStore
 
@@ -179,7 +179,8 @@ def _collect(store: SkillStore, name: str, show_progress: bool | None) -> _Skill
             store.iterations(d.id)
             for d in progress(active, desc=f"reading {name}", enabled=show_progress)
         ]
-        prior_id = min(s.id for s in store.snapshots(name) if s.kind == "prior")
+        # the root the head descends from (a skill imported anew has more than one prior)
+        prior_id, _ = history.plan({s.id: s for s in store.snapshots(name)}, info.head_id)
         prior = store.state(prior_id)
         head = store.state(info.head_id)
     return _Skill(info, active, its, prior, head)
@@ -531,11 +532,17 @@ def _check_bounded(file: Path) -> None:
             _member_bytes(zf, m)
 
 
-def check_import_file(file: str | Path) -> None:
+def check_import_file(file: str | Path) -> str:
     """The cheap checks of an import, before anything is decompressed or a store is opened.
 
+    Returns:
+        ``"export"`` for a skill export (:func:`export_npz`, either version), ``"model"`` for
+        a bare model file (``model.save``: a ``ContextualProMP`` or ``ContextualMixture``,
+        imported by :func:`incremp.store.modelimport.import_model`).
+
     Raises:
-        StoreError: the file is missing, a folder, or not an npz (:data:`ONE_WAY`).
+        StoreError: the file is missing, a folder, not an npz (:data:`ONE_WAY`), or an npz
+            that is neither a skill export nor an incremp model file.
         ModelFileError: a damaged, truncated or oversized npz.
     """
     file = Path(file)
@@ -547,7 +554,7 @@ def check_import_file(file: str | Path) -> None:
         raise StoreError(f"{file} is not an npz file: {ONE_WAY}")
     try:
         _check_bounded(file)
-        _check_kind(file)
+        return _check_kind(file)
     except (
         zipfile.BadZipFile,
         EOFError,
@@ -563,25 +570,48 @@ def check_import_file(file: str | Path) -> None:
         ) from None
 
 
-def _check_kind(file: Path) -> None:
-    """Refuse a model file without skill data, or a foreign npz, from its small header alone."""
+#: ``header["format"]`` of a model file (``model.save``) -> the store's model class name.
+MODEL_FORMATS = {
+    "incremp.ContextualProMP": "ContextualProMP",
+    "incremp.ContextualMixture": "ContextualMixture",
+}
+
+
+def _check_kind(file: Path) -> str:
+    """``"export"`` or ``"model"`` from the file's small header alone; a foreign npz is refused."""
     with zipfile.ZipFile(file) as zf:
         names = set(zf.namelist())
-        if "header.npy" in names:
-            with zf.open("header.npy") as f:
-                text = str(np.lib.format.read_array(f, allow_pickle=False)[()])
-            try:
-                header = json.loads(text)
-            except ValueError as exc:
-                raise ModelFileError(f"{file} has an unreadable header ({exc})") from None
-            skill = header.get("skill") if isinstance(header, dict) else None
-            if not isinstance(skill, dict) or skill.get("format") != NPZ_FORMAT:
+        if "header.npy" not in names:
+            if "format.npy" not in names:
                 raise StoreError(
-                    f"{file} is an incremp model file, not a skill export (no header key "
-                    "'skill'); load it with ContextualProMP.load"
+                    f"{file} is not an incremp skill export (no '{NPZ_FORMAT}' marker) nor an "
+                    "incremp model file (no header)"
                 )
-        elif "format.npy" not in names:
-            raise StoreError(f"{file} is not an incremp skill export (no '{NPZ_FORMAT}' marker)")
+            return "export"  # version 1 (checked when it is read)
+        info = zf.getinfo("header.npy")
+        if info.file_size > modelfile.MAX_HEADER_BYTES:
+            raise ModelFileError(
+                f"{file}: the header entry is {info.file_size} bytes, above "
+                f"{modelfile.MAX_HEADER_BYTES}"
+            )
+        with zf.open(info) as f:
+            text = str(np.lib.format.read_array(f, allow_pickle=False)[()])
+    try:
+        header = json.loads(text)
+    except ValueError as exc:
+        raise ModelFileError(f"{file} has an unreadable header ({exc})") from None
+    if not isinstance(header, dict):
+        raise ModelFileError(f"{file} has a header that is not a JSON object")
+    skill = header.get("skill")
+    if isinstance(skill, dict) and skill.get("format") == NPZ_FORMAT:
+        return "export"
+    if header.get("format") in MODEL_FORMATS:
+        return "model"
+    raise StoreError(
+        f"{file} is neither an incremp skill export nor an incremp model file (its header's "
+        f"format is {header.get('format')!r}; a model file has one of "
+        f"{', '.join(map(repr, MODEL_FORMATS))})"
+    )
 
 
 def read_export(file: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -596,7 +626,12 @@ def read_export(file: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]
         ModelFileError: a damaged, truncated or oversized npz.
     """
     file = Path(file)
-    check_import_file(file)  # the header says it is a skill export (version 2) or has none (1)
+    if check_import_file(file) == "model":
+        raise StoreError(
+            f"{file} is an incremp model file (model.save), not a skill export: import it with "
+            "incremp.store.modelimport.import_model (incremp skills import FILE --name NAME "
+            "--scenario SCENARIO)"
+        )
     with zipfile.ZipFile(file) as zf:
         version2 = "header.npy" in zf.namelist()
     if version2:  # a model file: the model file format's own bounded reader

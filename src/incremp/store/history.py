@@ -2,7 +2,9 @@
 
 Every model state of a skill is a row in ``snapshots``, never changed once written:
 
-- ``prior``: the model before any demonstration (the root; one per skill);
+- ``prior``: a root: the model before any demonstration (the skill's first snapshot), or a
+  model that replaced the head (``skills import MODEL.npz`` of an existing skill,
+  :meth:`~incremp.store.skills.SkillStore.start_over`; its parent is the head it replaced);
 - ``update``: ``parent`` + one demonstration ``[w_M; c]`` (eqs. 18-20, ``partial_fit_weights``);
 - ``undo``: ``parent`` - one demonstration (the exact downdate ``remove_weights``);
 - ``restore``: the same state as an earlier snapshot ``target``;

@@ -107,6 +107,11 @@ def scene_names() -> tuple[str, ...]:
     return tuple(_table())
 
 
+def joints(scene: str) -> tuple[tuple[str, str], ...]:
+    """``(name, unit)`` of each taught joint of ``scene`` (``()`` for an unknown scene)."""
+    return tuple(_table().get(scene, {}).get("joints", ()))
+
+
 def scene_of(name: str, robot: str, settings: dict[str, Any]) -> str:
     """The scene of a skill (see the module docstring), or ``""`` if it cannot be told."""
     known = scene_names()

@@ -287,6 +287,13 @@ def check_update(
         raise StoreError(f"{refused}: {exc}") from None
 
 
+def _basis_of(model: ContextualModel) -> tuple[int, int, int, float]:
+    """``(n_dims, n_context, n_basis, basis width)``: what the weights of a demonstration mean."""
+    return (
+        int(model.n_dims), int(model.n_context), int(model.n_basis), float(model.promp.width)
+    )
+
+
 def _check_name(name: str) -> str:
     if not isinstance(name, str) or not name.strip() or name != name.strip():
         raise ValueError(
@@ -779,6 +786,53 @@ class SkillStore:
                 None,
                 target.n_samples,
                 note,
+            )
+        return self.snapshot(snap_id)
+
+    @_sqlite_errors
+    def start_over(self, name: str, model: ContextualModel, *, note: str = "") -> Snapshot:
+        """Make ``model`` (e.g. one trained in a script, ``skills import MODEL.npz``) current.
+
+        Written as a new root of the history: a ``prior`` snapshot whose parent is the head it
+        replaces. The demonstrations the old head held stay in the store (``restore`` brings
+        that head back); the new model holds none of them, so what follows it is undone and
+        rebuilt from its own state. ``model`` must be of the skill's class and have its sizes
+        and basis (``n_dims``, ``n_context``, ``n_basis``, basis width): a demonstration taught
+        on either is then a valid update of the other (``--merge``).
+
+        Raises:
+            StoreError: another class, other sizes or basis (the message names each), or a
+                state :func:`check_update` refuses; nothing is written.
+        """
+        cls = models.class_name(model)
+        header, arrays = models.state_of(model)
+        with self._write() as conn:
+            info = self.skill(name)
+            if cls != info.model_class:
+                raise StoreError(
+                    f"skill {name!r} holds a {info.model_class}, not a {cls}: import it as a new "
+                    "skill (another name)"
+                )
+            head = models.from_state(info.model_class, *self.state(info.head_id))
+            differ = [
+                f"{key} {got!r} (the skill has {want!r})"
+                for key, got, want in zip(
+                    ("n_dims", "n_context", "n_basis", "basis width"),
+                    _basis_of(model),
+                    _basis_of(head),
+                    strict=True,
+                )
+                if got != want
+            ]
+            if differ:
+                raise StoreError(
+                    f"the model does not fit skill {name!r}: {', '.join(differ)}; import it as a "
+                    "new skill (another name)"
+                )
+            check_update(cls, None, header, arrays, what=f"the new model of skill {name!r}")
+            snap_id = self._insert_snapshot(
+                conn, info.id, info.head_id, "prior", None, None, header, arrays,
+                getattr(model, "n_samples_", None), note,
             )
         return self.snapshot(snap_id)
 
