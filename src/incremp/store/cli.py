@@ -6,9 +6,11 @@ Subcommands (each takes ``--store PATH``; default ``$INCREMP_STORE`` or the user
     incremp skills show NAME
     incremp skills history NAME
     incremp skills undo NAME [--demo ID]
+    incremp skills accept NAME --demo ID      (an incomplete demonstration, into the model)
+    incremp skills discard NAME --demo ID
     incremp skills restore NAME SNAPSHOT
     incremp skills export NAME --format npz|csv|lerobot [--out PATH] [--force]
-    incremp skills import FILE [--name NAME]
+    incremp skills import FILE [--name NAME] [--scenario SCENARIO] [--robot ROBOT]
     incremp skills eval NAME --context C... [--render FILE.png] [--json]   (incremp.cli_skills)
     incremp skills plot NAME [--context C...] --out FILE.png              (incremp.cli_skills)
 
@@ -113,6 +115,32 @@ def add_parser(sub) -> None:
     s.set_defaults(func=_undo)
 
     s = skills.add_parser(
+        "accept",
+        parents=[common],
+        help="add an incomplete demonstration (taught, never committed) to the model",
+        description="Add demonstration ID, taught but never added to the model (its accept was "
+        "refused because the skill changed meanwhile, or it was interrupted; 'history' lists "
+        "them), to the current model: its last tau_D gives w_M (eq. 4), committed as the "
+        "console's --merge would have (a merge snapshot if the head moved since it was taught).",
+    )
+    s.add_argument("name", help="the skill")
+    s.add_argument("--demo", type=int, required=True, metavar="ID", help="the demonstration")
+    s.add_argument("--note", default="", help="a note kept with the new snapshot")
+    s.set_defaults(func=_accept)
+
+    s = skills.add_parser(
+        "discard",
+        parents=[common],
+        help="mark an incomplete demonstration as discarded (kept, never added or resumed)",
+        description="Mark demonstration ID, taught but never added to the model, as discarded, "
+        "as the console's Discard does: its iterations stay in the store, it is no longer "
+        "counted as incomplete, resumed, accepted or exported.",
+    )
+    s.add_argument("name", help="the skill")
+    s.add_argument("--demo", type=int, required=True, metavar="ID", help="the demonstration")
+    s.set_defaults(func=_discard)
+
+    s = skills.add_parser(
         "restore",
         parents=[common],
         help="make an earlier snapshot current",
@@ -183,8 +211,8 @@ def add_parser(sub) -> None:
 def _usage(parser: argparse.ArgumentParser) -> int:
     parser.print_usage(sys.stderr)
     print(
-        "incremp skills: error: choose a subcommand: list, show, history, undo, restore, "
-        "export, import, eval, plot",
+        "incremp skills: error: choose a subcommand: list, show, history, undo, accept, "
+        "discard, restore, export, import, eval, plot",
         file=sys.stderr,
     )
     return 2
@@ -242,6 +270,13 @@ def _list(args: argparse.Namespace) -> int:
             )
         )
     _table(rows)
+    left = [i for i in infos if i.n_incomplete]
+    if left:
+        print(
+            "(INCOMPLETE: taught but not in the model, kept with every iteration: "
+            + ", ".join(f"{printable(i.name)} {i.n_incomplete}" for i in left)
+            + "; see incremp skills history NAME)"
+        )
     return 0
 
 
@@ -291,6 +326,7 @@ def _show(args: argparse.Namespace) -> int:
         f"holds      {len(info.active)} of {info.n_demonstrations} demonstrations "
         f"({_fmt_active(info.active)}); {info.n_incomplete} incomplete"
         + (f", {info.n_discarded} discarded" if info.n_discarded else "")
+        + (" (why, and what to do: skills history)" if info.n_incomplete else "")
     )
     print(
         f"rebuild    {'consistent' if consistent else 'INCONSISTENT'} "
@@ -388,14 +424,40 @@ def _history(args: argparse.Namespace) -> int:
         actives = {s.id: store.active(args.name, s.id) for s in snaps}
         demos = store.demonstrations(args.name)
         scores = store.scores(args.name)
+        left = store.incomplete(args.name)
     if args.json:
-        print(json.dumps(_history_json(args.name, snaps, actives, demos, scores, info), indent=1))
+        out = _history_json(args.name, snaps, actives, demos, scores, info)
+        why = {i.id: i for i in left}
+        for d in out["demonstrations"]:
+            if d["id"] in why:
+                i = why[d["id"]]
+                d["incomplete"] = {"reason": i.reason, "taught_on": i.taught_on,
+                                   "accepted": i.accepted, "resumable": i.resumable}
+        print(json.dumps(out, indent=1))
         return 0
     _snapshot_table(snaps, actives, scores)
     if demos:
         print()
         _demonstration_table(demos, scores, info.active)
+    if left:
+        _incomplete_lines(info.name, left)
     return 0
+
+
+def _incomplete_lines(name: str, left) -> None:
+    """What happened to each incomplete demonstration, and what the person can do."""
+    print()
+    print("incomplete: taught but not in the model; nothing is lost, every iteration is kept:")
+    for i in left:
+        print(f"  demo {i.id}: {i.n_iterations} iterations, {i.reason}")
+    ids = [i.id for i in left if i.n_iterations and not i.resumable]
+    if ids:
+        n = printable(name)
+        print(
+            f"add one to the current model: incremp skills accept {n} --demo {ids[-1]}; "
+            f"or mark it discarded (kept, never added): incremp skills discard {n} --demo "
+            f"{ids[-1]}"
+        )
 
 
 def _snapshot_table(snaps, actives, scores) -> None:
@@ -446,6 +508,39 @@ def _undo(args: argparse.Namespace) -> int:
         f"skill {args.name!r}: removed demonstration {snap.demonstration_id} -> snapshot {snap.id} "
         f"(holds {_fmt_active(tuple(active))}; undo it with: incremp skills restore "
         f"{args.name} {snap.parent_id})"
+    )
+    return 0
+
+
+def _accept(args: argparse.Namespace) -> int:
+    with _open(args, write=True) as store:
+        why = {i.id: i for i in store.incomplete(args.name)}.get(args.demo)
+        snap = store.accept(args.name, args.demo, note=args.note)
+        active = store.active(args.name)
+    how = (
+        f"merged onto snapshot {snap.parent_id} (taught on snapshot {snap.base_id})"
+        if snap.kind == "merge" else f"on snapshot {snap.parent_id}"
+    )
+    state = "" if why is None else f"; it was {why.reason}"
+    print(
+        f"skill {printable(args.name)!r}: added demonstration {args.demo} -> snapshot {snap.id}, "
+        f"{how} (holds {_fmt_active(tuple(active))}{state}; undo it with: incremp skills undo "
+        f"{printable(args.name)} --demo {args.demo})"
+    )
+    return 0
+
+
+def _discard(args: argparse.Namespace) -> int:
+    with _open(args, write=True) as store:
+        demo = store.demonstration(args.demo)
+        if demo.skill != args.name:
+            raise StoreError(
+                f"demonstration {args.demo} belongs to skill {demo.skill!r}, not {args.name!r}"
+            )
+        store.discard_demonstration(args.demo)
+    print(
+        f"skill {printable(args.name)!r}: demonstration {args.demo} marked discarded (its "
+        f"{demo.n_iterations} iterations are kept; it is never added, resumed or exported)"
     )
     return 0
 

@@ -242,6 +242,47 @@ class IterationScore:
     projection: dict[str, Any] | None
 
 
+@dataclass(frozen=True)
+class Incomplete:
+    """A demonstration taught but never added to the model; its iterations are in the store.
+
+    Attributes:
+        id: the demonstration.
+        n_iterations: iterations recorded.
+        taught_on: the snapshot that was the skill's head when it started.
+        head: the skill's head now.
+        accepted: the person accepted its last ``tau_D`` (its last iteration was a tracked run
+            without a replay, how the loop ends when the person is satisfied), so only the
+            commit is missing (e.g. refused because the skill changed meanwhile).
+        resumable: the console resumes it at its next start (it is the skill's newest
+            demonstration and started on the current head).
+    """
+
+    id: int
+    n_iterations: int
+    taught_on: int | None
+    head: int
+    accepted: bool
+    resumable: bool
+
+    @property
+    def reason(self) -> str:
+        """What happened to it, in a line."""
+        changed = self.taught_on != self.head
+        since = f"the skill changed since (snapshot {self.taught_on} -> {self.head})"
+        if self.n_iterations == 0:
+            return "started, nothing tracked"
+        if self.accepted:
+            return "accepted at the console but not recorded: " + (
+                since if changed else "the commit failed"
+            )
+        if self.resumable:
+            return "interrupted; the console resumes it at its next start"
+        return "interrupted; " + (since if changed else "a newer context was started") + (
+            ": the console will not resume it"
+        )
+
+
 def check_update(
     model_class: str,
     weights: NDArray[np.float64] | None,
@@ -948,6 +989,7 @@ class SkillStore:
         merge: bool = False,
         tau_final: Any = None,
         finished: str | None = None,
+        note: str | None = None,
     ) -> Snapshot:
         """Record that ``model`` was updated with the demonstration; writes its new snapshot.
 
@@ -972,6 +1014,8 @@ class SkillStore:
                 equals teaching both demonstrations on one machine.
             tau_final: the final desired trajectory, if known.
             finished: ISO 8601 time of the update (default: now).
+            note: kept with the snapshot (default: none; a merge names the head it was taught
+                on).
 
         Raises:
             StoreError: the head moved, the demonstration was committed already, or the update
@@ -989,11 +1033,18 @@ class SkillStore:
             kind, base = "update", None
             if head != expected_head:
                 if not merge:
+                    n = conn.execute(
+                        "SELECT count(*) FROM iterations WHERE demonstration_id = ?",
+                        (int(demonstration_id),),
+                    ).fetchone()[0]
                     raise StoreError(
                         f"skill {name!r} changed while it was being taught (its head is snapshot "
                         f"{head}, the session's model started from snapshot {expected_head}); "
-                        "the update was not recorded: reload the model from the store, or "
-                        "merge it (commit_update(..., merge=True), --merge)"
+                        f"the update was not recorded, but demonstration {demonstration_id} and "
+                        f"its {n} iterations are kept in the store: add it to the current model "
+                        f"with 'incremp skills accept {name} --demo {demonstration_id}' (or merge "
+                        "it: commit_update(..., merge=True), --merge), or reload the model and "
+                        "teach the context again"
                     )
                 kind, base = "merge", int(expected_head)
                 header, arrays, n_samples = self._merged(cls, head, demonstration_id, w)
@@ -1013,7 +1064,8 @@ class SkillStore:
                 header,
                 arrays,
                 n_samples,
-                "" if base is None else f"merged: taught on snapshot {base}",
+                note if note is not None
+                else ("" if base is None else f"merged: taught on snapshot {base}"),
                 base_id=base,
             )
         return self.snapshot(snap_id)
@@ -1047,6 +1099,88 @@ class SkillStore:
         ).fetchone()[0] is not None:
             raise StoreError(f"demonstration {demonstration_id} was discarded")
         return int(row[0]), str(row[1])
+
+    @_sqlite_errors
+    def incomplete(self, name: str) -> list[Incomplete]:
+        """The incomplete demonstrations of skill ``name`` (not discarded), oldest first."""
+        with self.read_transaction() as conn:
+            sid = self._skill_row(name)[0]
+            snaps = self._snapshot_map(sid, name)
+            demos = self.demonstrations(name)
+            rows = conn.execute(
+                "SELECT i.demonstration_id, i.updated, i.tau_human IS NOT NULL FROM iterations i "
+                "JOIN demonstrations d ON d.id = i.demonstration_id WHERE d.skill_id = ? AND "
+                "d.weights IS NULL ORDER BY i.demonstration_id, i.idx",
+                (sid,),
+            ).fetchall()
+        last = {int(r[0]): (bool(r[1]), bool(r[2])) for r in rows}  # the last iteration wins
+        head = snaps[max(snaps)]
+        out = []
+        for d in demos:
+            if d.state != "incomplete":
+                continue
+            updated, replayed = last.get(d.id, (True, True))
+            before = [i for i, snap in snaps.items() if snap.created <= d.started]
+            out.append(Incomplete(
+                d.id, d.n_iterations, max(before) if before else None, head.id,
+                accepted=d.n_iterations > 0 and not updated and not replayed,
+                resumable=d is demos[-1] and d.started >= head.created,
+            ))
+        return out
+
+    @_sqlite_errors
+    def accept(self, name: str, demonstration_id: int, *, note: str = "") -> Snapshot:
+        """Add an incomplete demonstration of skill ``name`` to its current model.
+
+        For a demonstration whose accept was refused because the skill changed while it was
+        taught (a ``skills undo`` in another terminal, a second console), or that was
+        interrupted and will not be resumed: its last recorded ``tau_D`` (the last iteration's
+        ``tau_desired_next``, the one the person accepted) gives ``w_M`` (eq. 4, with the
+        current model's basis) and is committed against the head it was taught on, as the
+        console's ``--merge`` would have: an ``update`` snapshot if the head has not moved, else
+        a ``merge`` snapshot onto the current head (``base_id`` = the head it was taught on).
+
+        Raises:
+            StoreError: the demonstration is not one of the skill's, was committed or discarded,
+                or has no iteration (nothing was tracked: teach the context again).
+            UnknownNameError: no such skill or demonstration.
+        """
+        with self._write() as conn:
+            demo = self.demonstration(demonstration_id)
+            if demo.skill != name:
+                raise StoreError(
+                    f"demonstration {demonstration_id} belongs to skill {demo.skill!r}, not "
+                    f"{name!r}"
+                )
+            pending = {i.id: i for i in self.incomplete(name)}
+            if demo.state != "incomplete" or demonstration_id not in pending:
+                what = {"complete": "was committed already", "discarded": "was discarded"}
+                raise StoreError(
+                    f"demonstration {demonstration_id} of skill {name!r} "
+                    f"{what.get(demo.state, 'is not incomplete')}; incomplete ones: "
+                    f"{', '.join(map(str, pending)) or 'none'}"
+                )
+            last = conn.execute(
+                "SELECT tau_desired_next FROM iterations WHERE demonstration_id = ? "
+                "ORDER BY idx DESC LIMIT 1",
+                (int(demonstration_id),),
+            ).fetchone()
+            if last is None:
+                raise StoreError(
+                    f"demonstration {demonstration_id} has no iteration (nothing was tracked); "
+                    "teach the context again"
+                )
+            tau = from_npy(last[0], what=f"tau_D of demonstration {demonstration_id}")
+            info = self.skill(name)
+            model = models.from_state(info.model_class, *self.state(info.head_id))
+            w = np.asarray(model.promp.weights(tau))  # eq. 4
+            model.partial_fit_weights(w, demo.context)  # eqs. 18-20
+            base = pending[demonstration_id].taught_on
+            return self.commit_update(
+                demonstration_id, w, model, merge=True, tau_final=tau,
+                expected_head=info.head_id if base is None else base,
+                note=note or f"accepted later (taught on snapshot {base})",
+            )
 
     @_sqlite_errors
     def discard_demonstration(self, demonstration_id: int, *, when: str | None = None) -> None:

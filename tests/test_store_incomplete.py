@@ -1,0 +1,138 @@
+"""Incomplete demonstrations: taught, never added to the model, never lost.
+
+A ``skills undo`` in another terminal while the console teaches makes the person's accept be
+refused (the skill changed under it). The demonstration and its iterations stay in the store;
+the console says so and names the command that adds it; ``skills history`` lists why each
+incomplete demonstration is incomplete; ``skills accept`` adds it as ``--merge`` would have, and
+``skills discard`` marks it discarded instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from incremp.cli import main
+from incremp.errors import StoreError
+from incremp.store import StoreRecorder, models, open_store
+from incremp.web.app import create_app
+from incremp.web.server import ServerThread
+from store_helpers import teach_into
+from test_web import Client, make_manager, teach_one_push
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_an_accept_refused_after_a_concurrent_undo_is_kept_listed_and_can_be_added(
+    capsys, tmp_path
+):
+    store = tmp_path / "skills.db"
+    manager = make_manager(store)
+    with ServerThread(create_app(manager)) as srv:
+        client = Client(srv)
+        teach_one_push(client)
+        client.send({"type": "accept"})
+        client.until(lambda m: m["type"] == "update")
+        client.until_status(waiting_for="context")
+        context = [-1.0, 1.5]
+        teach_one_push(client, context)  # the person teaches a second context ...
+        assert main(["skills", "undo", "particle", "--store", str(store)]) == 0  # ... meanwhile
+        capsys.readouterr()
+        client.send({"type": "accept"})
+        message = client.error()["message"]
+        client.until_status(waiting_for="context")
+        pending = manager.recorder.pending  # the refused update, as the session computed it
+        client.close()
+    with open_store(store, read_only=True) as s:
+        demo = s.demonstrations("particle")[-1]
+        n_iterations = demo.n_iterations
+        assert demo.state == "incomplete" and n_iterations == 2  # a replay, then the accepted run
+        undo_head = s.skill("particle").head_id
+        head_state = s.state(undo_head)
+        cls = s.skill("particle").model_class
+    assert "changed while it was being taught" in message
+    assert f"demonstration {demo.id} and its 2 iterations are kept in the store" in message
+    assert f"'incremp skills accept particle --demo {demo.id}'" in message
+
+    code, out, _ = run(capsys, "skills", "history", "particle", "--store", str(store))
+    assert code == 0
+    assert (f"demo {demo.id}: 2 iterations, accepted at the console but not recorded: the skill "
+            f"changed since (snapshot 2 -> {undo_head})") in out
+    assert f"incremp skills accept particle --demo {demo.id}" in out
+    code, out, _ = run(capsys, "skills", "list", "--store", str(store))
+    assert "(INCOMPLETE: taught but not in the model, kept with every iteration: particle 1;" in out
+
+    code, out, err = run(capsys, "skills", "accept", "particle", "--demo", str(demo.id),
+                         "--store", str(store))
+    assert code == 0, err
+    assert f"merged onto snapshot {undo_head} (taught on snapshot 2)" in out
+    with open_store(store, read_only=True) as s:
+        # bit for bit what the console's --merge would have committed (w_M recomputed from the
+        # stored tau_D is the session's own)
+        demo_id, w, _ = pending
+        assert demo_id == demo.id
+        expected = models.state_of(models.merged(cls, *head_state, w, np.array(context)))
+        assert models.state_difference(s.state(s.skill("particle").head_id), expected) == 0.0
+        assert s.head("particle").kind == "merge" and s.verify("particle") == 0.0
+        assert s.skill("particle").active == (demo.id,) and s.incomplete("particle") == []
+        assert len(s.iterations(demo.id)) == n_iterations  # nothing of it was lost
+    code, out, _ = run(capsys, "skills", "history", "particle", "--store", str(store))
+    assert "incomplete:" not in out
+    code, _, err = run(capsys, "skills", "accept", "particle", "--demo", str(demo.id),
+                       "--store", str(store))
+    assert code == 2 and "was committed already; incomplete ones: none" in err
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def _interrupted(store, name: str, context) -> int:
+    """Teach ``context`` into ``name`` and stop right after its first iteration was stored."""
+    from store_helpers import particle_session
+
+    with open_store(store) as s:
+        session = particle_session(3, tolerance=1e-3)  # not satisfied: a replay follows
+        session.model = s.model(name)
+        recorder = StoreRecorder.attach(session, s, name)
+        write = recorder.on_iteration
+
+        def on_iteration(c, it):
+            write(c, it)
+            raise _Interrupt
+
+        recorder.on_iteration = on_iteration
+        with pytest.raises(_Interrupt):
+            session.teach(np.asarray(context, dtype=float))
+        return s.demonstrations(name)[-1].id
+
+
+def test_interrupted_demonstrations_say_whether_the_console_resumes_them(capsys, tmp_path):
+    store = tmp_path / "skills.db"
+    teach_into(store, n_contexts=2)
+    demo = _interrupted(store, "reach", [2.0, -3.0])
+    with open_store(store, read_only=True) as s:
+        (left,) = s.incomplete("reach")
+    assert left.id == demo and left.resumable and not left.accepted
+    assert left.reason == "interrupted; the console resumes it at its next start"
+    assert main(["skills", "undo", "reach", "--store", str(store)]) == 0
+    code, out, _ = run(capsys, "skills", "history", "reach", "--store", str(store))
+    assert (f"demo {demo}: 1 iterations, interrupted; the skill changed since (snapshot 3 -> 4): "
+            "the console will not resume it") in out
+    assert f"incremp skills discard reach --demo {demo}" in out
+    code, out, _ = run(capsys, "skills", "discard", "reach", "--demo", str(demo), "--store",
+                       str(store))
+    assert code == 0 and "its 1 iterations are kept" in out
+    with open_store(store) as s:
+        assert s.demonstration(demo).state == "discarded" and s.incomplete("reach") == []
+        assert len(s.iterations(demo)) == 1
+        with pytest.raises(StoreError, match="was discarded"):
+            s.accept("reach", demo)
+    code, out, _ = run(capsys, "skills", "history", "reach", "--store", str(store))
+    assert "incomplete:" not in out and "discarded" in out
