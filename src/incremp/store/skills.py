@@ -1040,7 +1040,7 @@ class SkillStore:
                     raise StoreError(
                         f"skill {name!r} changed while it was being taught (its head is snapshot "
                         f"{head}, the session's model started from snapshot {expected_head}); "
-                        f"the update was not recorded, but demonstration {demonstration_id} and "
+                        f"nothing was committed, but demonstration {demonstration_id} and "
                         f"its {n} iterations are kept in the store: add it to the current model "
                         f"with 'incremp skills accept {name} --demo {demonstration_id}' (or merge "
                         "it: commit_update(..., merge=True), --merge), or reload the model and "
