@@ -40,6 +40,50 @@ def test_models_share_the_prior():
         multimodal.make_model("gp", robot)
 
 
+def test_every_part_of_a_seed_is_assembled_by_the_suite(monkeypatch):
+    """Teaching, the held-out persons and the one-mode control come from ``incremp.suite``."""
+    from incremp import suite
+
+    made, load, teacher = [], suite.load, suite.teacher
+
+    def spy_load(name, **kw):
+        made.append(("load", name, kw.get("model")))
+        return load(name, **kw)
+
+    def spy_teacher(name, rng, **kw):
+        made.append(("teacher", name, tuple(rng.bit_generator.seed_seq.entropy)))
+        return teacher(name, rng, **kw)
+
+    monkeypatch.setattr(suite, "load", spy_load)
+    monkeypatch.setattr(suite, "teacher", spy_teacher)
+    monkeypatch.setattr(multimodal, "N_TRAIN", 2)  # a short seed: the parts, not the claims
+    monkeypatch.setattr(multimodal, "N_ONE_MODE", 1)
+    monkeypatch.setattr(multimodal, "HEIGHTS", np.array([-2.0, 2.0]))
+    monkeypatch.setattr(multimodal, "RISES", (0.0,))
+    multimodal.run_seed(5)
+    loads = [m for m in made if m[0] == "load"]
+    assert loads == [("load", "obstacle", None), ("load", "obstacle", "single"),
+                     ("load", "obstacle", "mixture")]
+    persons = [m[1:] for m in made if m[0] == "teacher"]
+    scenario = [("obstacle", (5, 1))]  # the person suite.load assembles (teaches each model)
+    held_out = [("obstacle", (5, 2, k)) for k in range(2)]  # one per held-out context
+    one_mode = [("particle", (5, 4))] * 2  # the keyboard person, one per model
+    assert persons == scenario + scenario + held_out + scenario + held_out + one_mode
+
+
+def test_the_suites_person_is_the_scenarios():
+    """``suite.teacher`` with the scenario's seed is the person ``suite.load`` assembles."""
+    from incremp import suite
+
+    for name in ("particle", "obstacle"):
+        assembled = suite.load(name, seed=7).teacher
+        alone = suite.teacher(name, np.random.default_rng([7, 1]))
+        assert type(alone) is type(assembled) and alone.describe() == assembled.describe()
+        assert alone.rng.random() == assembled.rng.random()
+    with pytest.raises(KeyError, match="ladder"):
+        suite.teacher("ladder", np.random.default_rng(0))
+
+
 #: The claims (beyond the paper, Sec. V; bars from the issue, measured values in
 #: docs/mixture.md), recomputed from the per-context numbers of results.json:
 #: a held-out context is at the boundary when |h| < 0.5, within the near band when |h| < 1.5,

@@ -21,7 +21,9 @@ Names (:func:`names`):
   ``model="single"`` or ``"mixture"``.
 
 Seeding: the robot's repeatability noise uses ``seed``, the simulated person
-``numpy.random.default_rng([seed, 1])`` (as the experiments always did).
+``numpy.random.default_rng([seed, 1])`` (as the experiments always did). An experiment that needs
+more persons of a particle scenario, each drawing from a generator of its own (the obstacle
+experiment's held-out contexts), gets them from :func:`teacher`.
 
 A new scenario: a robot in :mod:`incremp.robots`, a task in :mod:`incremp.tasks`, a teacher in
 :mod:`incremp.teachers`, then one builder function and one :data:`PRIORS` entry here (see
@@ -190,28 +192,53 @@ def _teacher_rng(seed: int) -> np.random.Generator:
     return np.random.default_rng([seed, 1])
 
 
+def teacher(name: str, rng: np.random.Generator, *, task: Task | None = None,
+            params=None) -> Teacher:
+    """The simulated person of particle scenario ``name`` alone, drawing from ``rng``.
+
+    For an experiment that needs a person of its own (e.g. one per held-out context, each with
+    its own seed) beside the scenario :func:`load` assembled. ``"particle"``: the keyboard
+    person (``params``: :class:`~incremp.teachers.keyboard.KeyboardTeacherParams`);
+    ``"obstacle"``: the person who passes the obstacle on the side with more room (``task``: the
+    scenario's :class:`~incremp.tasks.obstacle.ObstacleTask`, default a new one; ``params``:
+    :class:`~incremp.teachers.obstacle.ObstacleTeacherParams`).
+
+    Raises:
+        UnknownNameError: ``name`` is not a particle scenario.
+    """
+    from incremp.teachers.keyboard import KeyboardTeacher
+    from incremp.teachers.obstacle import ObstacleTeacher
+
+    factories: dict[str, Callable[[], Teacher]] = {
+        "particle": lambda: KeyboardTeacher(rng, params),
+        "obstacle": lambda: ObstacleTeacher(rng, task or _task("obstacle"), params),
+    }
+    try:
+        return factories[name]()
+    except KeyError:
+        raise UnknownNameError("particle scenario", name, factories) from None
+
+
 def _zero_line(robot) -> Trajectory:
     return Trajectory(np.column_stack([robot.x(), np.zeros(robot.n_steps)]), robot.dt)
 
 
 def _particle(seed: int, *, params=None, teacher_params=None) -> Scenario:
     from incremp.robots.particle import Particle
-    from incremp.teachers.keyboard import KeyboardTeacher
 
     robot = Particle(params)
-    teacher = KeyboardTeacher(_teacher_rng(seed), teacher_params)
+    person = teacher("particle", _teacher_rng(seed), params=teacher_params)
     model = make_model("particle", _zero_line(robot))
-    return Scenario(robot, _task("particle"), teacher, model, robot.n_steps, 1.0, None)
+    return Scenario(robot, _task("particle"), person, model, robot.n_steps, 1.0, None)
 
 
 def _obstacle(seed: int, *, model: str = "mixture", teacher_params=None) -> Scenario:
     from incremp.robots.particle import Particle
-    from incremp.teachers.obstacle import ObstacleTeacher
 
     robot, obstacle = Particle(), _task("obstacle")
-    teacher = ObstacleTeacher(_teacher_rng(seed), obstacle, teacher_params)
+    person = teacher("obstacle", _teacher_rng(seed), task=obstacle, params=teacher_params)
     m = make_model("obstacle", _zero_line(robot), kind=model)
-    return Scenario(robot, obstacle, teacher, m, robot.n_steps, 1.0, None)
+    return Scenario(robot, obstacle, person, m, robot.n_steps, 1.0, None)
 
 
 def _ladder(seed: int, *, task=None, **teacher_overrides) -> Scenario:
@@ -344,4 +371,5 @@ __all__ = [
     "make_model",
     "names",
     "task",
+    "teacher",
 ]

@@ -39,8 +39,6 @@ from incremp.core.mixture import ContextualMixture
 from incremp.experiments.runner import DEFAULT_EXECUTOR, recording, run_seeds, write_results
 from incremp.robots.particle import Particle
 from incremp.tasks.obstacle import ObstacleTask
-from incremp.teachers.keyboard import KeyboardTeacher
-from incremp.teachers.obstacle import ObstacleTeacher
 from incremp.teaching.protocols import Trajectory
 from incremp.teaching.session import ContextRecord, TeachingSession
 
@@ -74,7 +72,7 @@ MODELS = ("single", "mixture")
 
 def held_out_contexts(task: ObstacleTask | None = None) -> np.ndarray:
     """``(60, 2)`` held-out contexts: the heights :data:`HEIGHTS` at each rise of :data:`RISES`."""
-    task = task or ObstacleTask()
+    task = task or suite.task("obstacle")
     h, r = np.meshgrid(HEIGHTS, np.asarray(RISES))
     return task.contexts(h.ravel(), r.ravel())
 
@@ -136,7 +134,7 @@ def _teach(kind: str, seed: int, task, robot, contexts, store: str | None) -> di
 def _held_out(model, seed: int, task, robot, contexts) -> dict[str, Any]:
     success, refinements, stopped, side, collides, via = [], [], [], [], [], []
     for k, c in enumerate(contexts):
-        teacher = ObstacleTeacher(np.random.default_rng([seed, 2, k]), task)
+        teacher = suite.teacher("obstacle", np.random.default_rng([seed, 2, k]), task=task)
         record = _session(model, robot, teacher).teach(c)  # the session never changes `model`
         tau = record.first_execution.trajectory.positions
         success.append(task.success(tau, c))
@@ -161,7 +159,7 @@ def _one_mode(seed: int, robot) -> dict[str, Any]:
     contexts = rng.uniform(-ONE_MODE_RANGE, ONE_MODE_RANGE, size=(N_ONE_MODE, 2))
     models = {kind: make_model(kind, robot) for kind in MODELS}
     sessions = {
-        kind: _session(m, robot, KeyboardTeacher(np.random.default_rng([seed, 4])))
+        kind: _session(m, robot, suite.teacher("particle", np.random.default_rng([seed, 4])))
         for kind, m in models.items()
     }
     components, diffs = [], []
@@ -189,8 +187,8 @@ def run_seed(seed: int, *, store: str | None = None, keep: bool = True) -> dict[
 
     The two models are always kept (``keep`` is accepted for the runner; the objects are small).
     """
-    task = ObstacleTask()
-    robot = Particle()
+    scenario = suite.load("obstacle", seed=seed)  # its robot and task serve every part
+    task, robot = scenario.task, scenario.robot
     contexts = task.draw_contexts(np.random.default_rng([seed, 0]), N_TRAIN)
     held = held_out_contexts(task)
     out: dict[str, Any] = {"seed": seed, "contexts": contexts.tolist()}
@@ -208,7 +206,7 @@ def _rate(values: list[bool], mask: np.ndarray) -> float:
 
 
 def _summarize(runs: list[dict[str, Any]]) -> tuple[dict[str, bool], dict[str, Any]]:
-    task = ObstacleTask()
+    task = suite.task("obstacle")
     held = held_out_contexts(task)
     h = np.abs(task.boundary_distance(held))
     at, away, near = h < BOUNDARY_BAND, h >= BOUNDARY_BAND, h < NEAR_BAND
@@ -271,7 +269,7 @@ def _summarize(runs: list[dict[str, Any]]) -> tuple[dict[str, bool], dict[str, A
 def _figure(out: Path, first: dict[str, Any], summary: dict[str, Any]) -> list[str]:
     from incremp.plots import multimodal as plots
 
-    task = ObstacleTask()
+    task = suite.task("obstacle")
     robot = Particle()
     models = {kind: first[kind]["_model"] for kind in MODELS}
     examples = task.contexts(np.array([-2.25, -0.25, 0.25, 2.25]), np.array([1.0, 0.0, 0.0, -1.0]))
@@ -360,7 +358,7 @@ def run(
             "held_out_rises": list(RISES),
             "boundary_band": BOUNDARY_BAND,
             "near_band": NEAR_BAND,
-            "task": ObstacleTask().describe(),
+            "task": suite.task("obstacle").describe(),
             "n_one_mode": N_ONE_MODE,
         },
         "held_out_contexts": held_out_contexts().tolist(),
