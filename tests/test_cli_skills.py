@@ -300,7 +300,8 @@ def test_debug_shows_the_traceback(store_path):
 def test_skills_without_subcommand_and_help(capsys):
     code, _, err = run(capsys, "skills")
     assert code == 2 and "choose a subcommand" in err
-    for sub in ("list", "show", "history", "undo", "restore", "export", "import"):
+    for sub in ("list", "show", "history", "undo", "accept", "discard", "restore", "export",
+                "import"):
         with pytest.raises(SystemExit) as info:
             main(["skills", sub, "--help"])
         assert info.value.code == 0

@@ -17,7 +17,7 @@ from incremp.errors import StoreError
 from incremp.store import StoreRecorder, models, open_store
 from incremp.web.app import create_app
 from incremp.web.server import ServerThread
-from store_helpers import teach_into
+from store_helpers import BACKENDS, store_location, teach_into
 from test_web import Client, make_manager, teach_one_push
 
 pytestmark = pytest.mark.timeout(120)
@@ -136,3 +136,28 @@ def test_interrupted_demonstrations_say_whether_the_console_resumes_them(capsys,
             s.accept("reach", demo)
     code, out, _ = run(capsys, "skills", "history", "reach", "--store", str(store))
     assert "incomplete:" not in out and "discarded" in out
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_accept_incomplete_and_start_over_on_both_backends(backend, tmp_path):
+    """The same store calls on SQLite and PostgreSQL (PostgreSQL: a real server)."""
+    from incremp.core.contextual import ContextualProMP
+
+    location = store_location(backend, tmp_path)
+    teach_into(location, n_contexts=2)
+    demo = _interrupted(location, "reach", [2.0, -3.0])
+    with open_store(location) as s:
+        s.undo("reach")
+        (left,) = s.incomplete("reach")
+        assert (left.id, left.accepted, left.resumable) == (demo, False, False)
+        model, head = s.model_and_head("reach")
+        snap = s.accept("reach", demo)
+        assert (snap.kind, snap.parent_id, snap.base_id) == ("merge", head.id, left.taught_on)
+        assert s.skill("reach").active == (1, demo) and s.verify("reach") <= 1e-12
+        assert s.incomplete("reach") == []
+        new = ContextualProMP.with_prior(2, 2, n_basis=20)
+        root = s.start_over("reach", new, note="a model from a script")
+        assert (root.kind, root.parent_id) == ("prior", snap.id)
+        assert s.skill("reach").active == () and s.verify("reach") == 0.0
+        s.restore("reach", snap.id)
+        assert s.skill("reach").active == (1, demo) and s.verify("reach") <= 1e-12
