@@ -6,9 +6,11 @@ Subcommands (each takes ``--store PATH``; default ``$INCREMP_STORE`` or the user
     incremp skills show NAME
     incremp skills history NAME
     incremp skills undo NAME [--demo ID]
+    incremp skills accept NAME --demo ID      (an incomplete demonstration, into the model)
+    incremp skills discard NAME --demo ID
     incremp skills restore NAME SNAPSHOT
     incremp skills export NAME --format npz|csv|lerobot [--out PATH] [--force]
-    incremp skills import FILE [--name NAME]
+    incremp skills import FILE [--name NAME] [--scenario SCENARIO] [--robot ROBOT]
     incremp skills eval NAME --context C... [--render FILE.png] [--json]   (incremp.cli_skills)
     incremp skills plot NAME [--context C...] --out FILE.png              (incremp.cli_skills)
 
@@ -27,10 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from incremp import progress
-from incremp.errors import printable
+from incremp.errors import StoreError, printable
 from incremp.store import default_store_path, open_store
 from incremp.store.export import FORMATS, check_import_file, export, import_npz
 from incremp.store.location import redact
+from incremp.store.modelimport import check_fits, import_model, read_model
+from incremp.store.scene import scene_names
 from incremp.store.skills import REBUILD_TOLERANCE, SkillInfo, SkillStore
 from incremp.teaching.protocols import Score
 
@@ -111,6 +115,32 @@ def add_parser(sub) -> None:
     s.set_defaults(func=_undo)
 
     s = skills.add_parser(
+        "accept",
+        parents=[common],
+        help="add an incomplete demonstration (taught, never committed) to the model",
+        description="Add demonstration ID, taught but never added to the model (its accept was "
+        "refused because the skill changed meanwhile, or it was interrupted; 'history' lists "
+        "them), to the current model: its last tau_D gives w_M (eq. 4), committed as the "
+        "console's --merge would have (a merge snapshot if the head moved since it was taught).",
+    )
+    s.add_argument("name", help="the skill")
+    s.add_argument("--demo", type=int, required=True, metavar="ID", help="the demonstration")
+    s.add_argument("--note", default="", help="a note kept with the new snapshot")
+    s.set_defaults(func=_accept)
+
+    s = skills.add_parser(
+        "discard",
+        parents=[common],
+        help="mark an incomplete demonstration as discarded (kept, never added or resumed)",
+        description="Mark demonstration ID, taught but never added to the model, as discarded, "
+        "as the console's Discard does: its iterations stay in the store, it is no longer "
+        "counted as incomplete, resumed, accepted or exported.",
+    )
+    s.add_argument("name", help="the skill")
+    s.add_argument("--demo", type=int, required=True, metavar="ID", help="the demonstration")
+    s.set_defaults(func=_discard)
+
+    s = skills.add_parser(
         "restore",
         parents=[common],
         help="make an earlier snapshot current",
@@ -146,13 +176,34 @@ def add_parser(sub) -> None:
     s = skills.add_parser(
         "import",
         parents=[common],
-        help="add a skill from an npz export",
-        description="Create a skill from a file written by 'export --format "
-        "npz', replaying its demonstrations onto its prior; refused unless the "
-        "result equals the exported model.",
+        help="add a skill from an npz export or a model.npz saved in a script",
+        description="FILE is either a file written by 'export --format npz' (a new skill: "
+        "its demonstrations replayed onto its prior; refused unless the result equals the "
+        "exported model), or a model file written by ContextualProMP.save / "
+        "ContextualMixture.save: then --name is needed, and the model becomes a new skill "
+        "taught in --scenario (its sizes are checked against it) or, if the skill exists, its "
+        "new version (a new snapshot; 'restore' brings the old one back).",
     )
-    s.add_argument("file", type=Path, help="the .npz export")
-    s.add_argument("--name", default=None, help="name of the new skill (default: the exported one)")
+    s.add_argument("file", type=Path, help="the .npz export or model file")
+    s.add_argument(
+        "--name",
+        default=None,
+        help="name of the skill (default for an export: the exported one; needed for a "
+        "model file: a new skill, or an existing one to give a new version)",
+    )
+    s.add_argument(
+        "--scenario",
+        default=None,
+        choices=scene_names(),
+        help="model file only: the scenario the new skill is taught in (its n_dims and "
+        "n_context must fit)",
+    )
+    s.add_argument(
+        "--robot",
+        default=None,
+        help="model file only: the robot of a new skill (default: the scenario's console "
+        "robot: arm for ladder, else the scenario's name)",
+    )
     progress.add_argument(s)
     s.set_defaults(func=_import)
 
@@ -160,8 +211,8 @@ def add_parser(sub) -> None:
 def _usage(parser: argparse.ArgumentParser) -> int:
     parser.print_usage(sys.stderr)
     print(
-        "incremp skills: error: choose a subcommand: list, show, history, undo, restore, "
-        "export, import, eval, plot",
+        "incremp skills: error: choose a subcommand: list, show, history, undo, accept, "
+        "discard, restore, export, import, eval, plot",
         file=sys.stderr,
     )
     return 2
@@ -219,6 +270,13 @@ def _list(args: argparse.Namespace) -> int:
             )
         )
     _table(rows)
+    left = [i for i in infos if i.n_incomplete]
+    if left:
+        print(
+            "(INCOMPLETE: taught but not in the model, kept with every iteration: "
+            + ", ".join(f"{printable(i.name)} {i.n_incomplete}" for i in left)
+            + "; see incremp skills history NAME)"
+        )
     return 0
 
 
@@ -268,6 +326,7 @@ def _show(args: argparse.Namespace) -> int:
         f"holds      {len(info.active)} of {info.n_demonstrations} demonstrations "
         f"({_fmt_active(info.active)}); {info.n_incomplete} incomplete"
         + (f", {info.n_discarded} discarded" if info.n_discarded else "")
+        + (" (why, and what to do: skills history)" if info.n_incomplete else "")
     )
     print(
         f"rebuild    {'consistent' if consistent else 'INCONSISTENT'} "
@@ -365,21 +424,47 @@ def _history(args: argparse.Namespace) -> int:
         actives = {s.id: store.active(args.name, s.id) for s in snaps}
         demos = store.demonstrations(args.name)
         scores = store.scores(args.name)
+        left = store.incomplete(args.name)
     if args.json:
-        print(json.dumps(_history_json(args.name, snaps, actives, demos, scores, info), indent=1))
+        out = _history_json(args.name, snaps, actives, demos, scores, info)
+        why = {i.id: i for i in left}
+        for d in out["demonstrations"]:
+            if d["id"] in why:
+                i = why[d["id"]]
+                d["incomplete"] = {"reason": i.reason, "taught_on": i.taught_on,
+                                   "accepted": i.accepted, "resumable": i.resumable}
+        print(json.dumps(out, indent=1))
         return 0
     _snapshot_table(snaps, actives, scores)
     if demos:
         print()
         _demonstration_table(demos, scores, info.active)
+    if left:
+        _incomplete_lines(info.name, left)
     return 0
+
+
+def _incomplete_lines(name: str, left) -> None:
+    """What happened to each incomplete demonstration, and what the person can do."""
+    print()
+    print("incomplete: taught but not in the model; nothing is lost, every iteration is kept:")
+    for i in left:
+        print(f"  demo {i.id}: {i.n_iterations} iterations, {i.reason}")
+    ids = [i.id for i in left if i.n_iterations and not i.resumable]
+    if ids:
+        n = printable(name)
+        print(
+            f"add one to the current model: incremp skills accept {n} --demo {ids[-1]}; "
+            f"or mark it discarded (kept, never added): incremp skills discard {n} --demo "
+            f"{ids[-1]}"
+        )
 
 
 def _snapshot_table(snaps, actives, scores) -> None:
     rows = [("SNAPSHOT", "KIND", "CHANGE", "PARENT", "HOLDS", "SCORE", "CREATED", "NOTE")]
     for s in snaps:
         change = {
-            "prior": "",
+            "prior": "" if s.parent_id is None else f"new model (replaces {s.parent_id})",
             "update": f"+demo {s.demonstration_id}",
             "undo": f"-demo {s.demonstration_id}",
             "restore": f"=snapshot {s.target_id}",
@@ -427,6 +512,39 @@ def _undo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _accept(args: argparse.Namespace) -> int:
+    with _open(args, write=True) as store:
+        why = {i.id: i for i in store.incomplete(args.name)}.get(args.demo)
+        snap = store.accept(args.name, args.demo, note=args.note)
+        active = store.active(args.name)
+    how = (
+        f"merged onto snapshot {snap.parent_id} (taught on snapshot {snap.base_id})"
+        if snap.kind == "merge" else f"on snapshot {snap.parent_id}"
+    )
+    state = "" if why is None else f"; it was {why.reason}"
+    print(
+        f"skill {printable(args.name)!r}: added demonstration {args.demo} -> snapshot {snap.id}, "
+        f"{how} (holds {_fmt_active(tuple(active))}{state}; undo it with: incremp skills undo "
+        f"{printable(args.name)} --demo {args.demo})"
+    )
+    return 0
+
+
+def _discard(args: argparse.Namespace) -> int:
+    with _open(args, write=True) as store:
+        demo = store.demonstration(args.demo)
+        if demo.skill != args.name:
+            raise StoreError(
+                f"demonstration {args.demo} belongs to skill {demo.skill!r}, not {args.name!r}"
+            )
+        store.discard_demonstration(args.demo)
+    print(
+        f"skill {printable(args.name)!r}: demonstration {args.demo} marked discarded (its "
+        f"{demo.n_iterations} iterations are kept; it is never added, resumed or exported)"
+    )
+    return 0
+
+
 def _restore(args: argparse.Namespace) -> int:
     with _open(args, write=True) as store:
         snap = store.restore(args.name, args.snapshot, note=args.note)
@@ -454,7 +572,14 @@ def _export(args: argparse.Namespace) -> int:
 
 def _import(args: argparse.Namespace) -> int:
     path = args.store if args.store is not None else default_store_path()
-    check_import_file(args.file)  # a non-npz, damaged or oversized file: before opening the store
+    # a non-npz, damaged or oversized file: before opening the store
+    if check_import_file(args.file) == "model":
+        return _import_model(args, path)
+    if args.scenario is not None or args.robot is not None:
+        raise StoreError(
+            f"{args.file} is a skill export: it carries its own scenario and robot; leave "
+            "--scenario and --robot out (they are for a model file from model.save)"
+        )
     with open_store(path, create=True) as store:
         name = import_npz(store, args.file, name=args.name, show_progress=_show_progress(args))
         info = store.skill(name)
@@ -462,4 +587,43 @@ def _import(args: argparse.Namespace) -> int:
         f"imported skill {name!r} into {store.path}: {info.n_demonstrations} demonstrations, "
         f"head snapshot {info.head_id}"
     )
+    return 0
+
+
+#: The ``incremp teach`` robot that teaches a scenario in the console.
+_CONSOLES = {"particle": "particle", "ladder": "arm"}
+
+
+def _import_model(args: argparse.Namespace, path) -> int:
+    if args.name is None:
+        raise StoreError(
+            f"{args.file} is a model file (model.save): it has no skill name; pass --name NAME "
+            "(a new skill, with --scenario; or an existing one to give a new version)"
+        )
+    model = read_model(args.file)  # damaged, bombs, inconsistent: before the store is opened
+    if args.scenario is not None:
+        check_fits(model, args.scenario, args.file)
+    with open_store(path, create=True) as store:
+        done = import_model(
+            store, args.file, name=args.name, scenario=args.scenario, robot=args.robot
+        )
+        info = store.skill(done.name)
+        where = store.path
+    what = f"{args.file.name} ({done.model_class}, {done.n_samples:g} samples)"
+    if done.new_skill:
+        print(
+            f"imported {what} as skill {printable(done.name)!r} (scenario "
+            f"{done.scene or '-'}, robot {printable(info.robot)}) into {where}: snapshot "
+            f"{done.snapshot.id}"
+        )
+    else:
+        print(
+            f"imported {what} as a new version of skill {printable(done.name)!r}: snapshot "
+            f"{done.snapshot.id} replaces snapshot {done.replaced} (bring it back with: "
+            f"incremp skills restore {printable(done.name)} {done.replaced})"
+        )
+    console = _CONSOLES.get(done.scene)
+    if console is not None and info.robot == console:
+        store_arg = "" if args.store is None else f" --store {printable(str(where))}"
+        print(f"teach on with: incremp teach {console} --skill {printable(done.name)}{store_arg}")
     return 0
