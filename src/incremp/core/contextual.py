@@ -1168,9 +1168,7 @@ class ContextualProMP:
     def copy(self) -> ContextualProMP:
         """An independent deep copy (learning one does not change the other)."""
         out = ContextualProMP.__new__(ContextualProMP)
-        out.promp = ProMP(
-            self.n_dims, self.n_basis, self.promp.width, self.promp.ridge, self.noise_var
-        )
+        out.promp = self.promp.unfitted_copy()  # (its basis caches: no new SVD)
         out.n_context = self.n_context
         out.context_jitter = self.context_jitter
         out._rg = rg = self._rg.copy()

@@ -779,6 +779,22 @@ class ProMP:
         self._fitted: RunningGaussian | None = None
         self._fitted_gaussian: Gaussian | None = None
 
+    def unfitted_copy(self) -> ProMP:
+        """A new, unfitted ProMP with the same basis, ridge and noise.
+
+        It starts with this one's cached basis matrices and eq. 4 factors (read-only arrays of
+        the basis alone: a copy of a model needs no new SVD); the caches themselves are its own.
+        """
+        out = ProMP.__new__(ProMP)
+        out.n_dims, out.ridge, out.noise_var = self.n_dims, self.ridge, self.noise_var
+        out.basis = NormalizedGaussianBasis(self.n_basis, self.width)
+        out._psi_cache = OrderedDict(self._psi_cache)
+        out._psi_t_cache = OrderedDict(self._psi_t_cache)
+        out._proj_cache = OrderedDict(self._proj_cache)
+        out._fitted = None
+        out._fitted_gaussian = None
+        return out
+
     def __repr__(self) -> str:
         return (
             f"ProMP(n_dims={self.n_dims}, n_basis={self.n_basis}, width={self.basis.width!r}, "
