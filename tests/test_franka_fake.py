@@ -493,6 +493,58 @@ def test_late_commands_are_recorded_as_applied_so_the_replay_still_matches(world
     np.testing.assert_allclose(rp.trajectory.positions, ex.trajectory.positions, atol=1e-4)
 
 
+def test_a_missed_last_cycle_does_not_cut_a_finished_movement_short(world):
+    """Without a real-time kernel the client may miss any cycle's state, the last one too.
+
+    The loop then goes on past the movement's end (its next state reports the torque the
+    robot applied), so the movement is complete: its last sample is interpolated as any
+    missed one, not reported as a motion "stopped externally" (which ended the context)."""
+    robot = make_robot()
+    tau = reach()
+    n = tau.n_steps
+    world.late = {SETTLE + n - 2}  # the state of the movement's last cycle is skipped
+    ex = robot.track(tau)
+    rec = robot.last_recording
+    assert ex.trajectory.n_steps == n and rec.n_steps == n
+    assert np.flatnonzero(rec.missed).tolist() == [n - 1]
+    assert np.max(np.abs(ex.trajectory.positions[-1] - tau.positions[-1])) < 0.05
+    np.testing.assert_allclose(ex.trajectory.positions[-1], ex.trajectory.positions[-2],
+                               atol=1e-3)  # the arm comes to rest at the end of a reach
+
+
+def test_no_garbage_collection_pauses_the_control_loop_during_a_motion(world):
+    """The callback runs in Python: a cyclic collection (30-1000 ms for a console's heap)
+    would hold every cycle meanwhile. While a motion runs the collector stays off, even if
+    cyclic garbage piles up; it is back on when the motion ends (also a stopped one)."""
+    import gc
+
+    during: list[int] = []
+    moving = threading.Event()  # set while the callback's cycle makes garbage
+
+    def collected(phase, info):
+        if phase == "start" and moving.is_set():
+            during.append(info["generation"])
+
+    def garbage(k):  # cyclic garbage, far past the collector's first threshold, every cycle
+        moving.set()
+        for _ in range(50):
+            a: list = []
+            a.append(a)
+        moving.clear()
+
+    robot = make_robot()
+    world.on_cycle = garbage
+    gc.callbacks.append(collected)
+    try:
+        assert gc.isenabled()
+        robot.track(reach())
+        assert gc.isenabled()
+    finally:
+        gc.callbacks.remove(collected)
+        world.on_cycle = None
+    assert during == []
+
+
 def test_teacher_force_enters_through_the_jacobian_and_is_recorded(world):
     robot = make_robot()
     ex = robot.track(reach())

@@ -413,3 +413,24 @@ def test_a_plan_longer_than_the_alignment_bound_goes_back_to_its_start_before_it
         assert driver.calls == [("track", 11)]
     finally:
         safety.close()
+
+
+def test_a_robot_console_keeps_what_it_was_built_from_out_of_the_collector(tmp_path):
+    """A full cyclic collection stalls every thread while it traverses the heap (30-80 ms for
+    a console's ~100k objects idle, up to 1 s under load: longer than the deadman's 80 ms
+    timeout, so heartbeats were read late and the watchdog stopped the robot). While a robot
+    console serves, what it was built from is frozen out of the collector; closing it gives
+    them back."""
+    import gc
+
+    scene = FrankaScene(None, duration=1.0)
+    manager = TeachingManager(scene, tmp_path / "gc.db", track_speed=0.0)
+    try:
+        assert gc.get_freeze_count() > 10_000
+        young = {id(o) for o in gc.get_objects()}
+        for kept in (scene, scene.sim, scene.safety, manager, manager.teacher):
+            assert id(kept) not in young
+    finally:
+        scene.close()
+    assert gc.get_freeze_count() == 0
+    assert any(o is scene for o in gc.get_objects())

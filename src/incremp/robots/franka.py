@@ -47,6 +47,8 @@ See ``docs/robots.md`` for the measured tracking and replay accuracy.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import importlib
 import threading
 import time
@@ -361,19 +363,25 @@ class _Buffers:
         self.fext = np.zeros((size, 3))
         self.push = np.zeros((size, 3))
         self.seen = np.zeros(size, dtype=bool)
+        #: the latest movement step the control loop reached (-1: none yet)
+        self.reached = -1
 
     def recording(self, kind: str) -> Recording | None:
         """The movement's cycles with missed ones filled in; None if fewer than 2 were seen.
 
-        Measured signals of a missed cycle are interpolated linearly. The applied torque of
+        Measured signals of a missed cycle are interpolated linearly (from the cycle after the
+        movement, too, which only reports the last applied torque). The applied torque of
         cycle ``i`` is the robot's ``tau_J_d`` in cycle ``i + 1``; where that state was missed
-        the robot kept the previous torque, so it is held.
+        the robot kept the previous torque, so it is held. A movement whose control loop went
+        past its last cycle (:attr:`reached`) is complete even if that cycle's state was
+        missed (without a real-time kernel any cycle may be): it is not cut short.
         """
         n = self.n
         idx = np.flatnonzero(self.seen[:n])
         if idx.size < 2:
             return None
-        m = int(idx[-1]) + 1
+        m = n if self.reached >= n - 1 else int(idx[-1]) + 1
+        idx = np.flatnonzero(self.seen[:m + 1])  # the cycle after the movement, if seen
         steps = np.arange(m)
         missing = ~self.seen[:m]
         arrays = []
@@ -499,6 +507,7 @@ class _Controller:
                     f"(more than {MAX_CYCLE_GAP * 1000:.0f} ms), with nothing checked meanwhile",
                     limit="control gap", step=max(i, 0), excess=gap - MAX_CYCLE_GAP,
                 )
+            self.buf.reached = max(self.buf.reached, i)
             if 0 <= i <= self.n:  # cycle n only reports the torque applied in cycle n - 1
                 self._record(i, state, q, dq, ee, fext, command)  # kept even if a check trips
             self._check(i, state, q, dq, ee, fext, np.asarray(command.tau_J, dtype=float))
@@ -597,6 +606,26 @@ class _Controller:
         zeros = np.zeros(N_JOINTS)
         self.motion.set_gains(franky.JointImpedanceGains(zeros, self.brake_damping))
         self.motion.set_reference(franky.JointReference(q=q, dq=zeros))
+
+
+@contextlib.contextmanager
+def no_collection_pauses():
+    """Python's cyclic garbage collector stays off while the block runs (a motion).
+
+    The 1 kHz control callback runs in Python: a full collection holds the interpreter for
+    as long as it takes to traverse every object (30-80 ms in a console process of ~100k
+    objects on an idle 2-core machine, 100-1000 ms at a load of 8), during which no cycle is
+    answered (a real Franka stops on a missed command deadline) and no heartbeat is read. The
+    callback's own objects are freed by reference counting; cyclic garbage waits until the
+    motion ends. Nested uses and a collector already off are left as they were.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _multiple_of_period(dt: float, what: str) -> int:
@@ -1185,29 +1214,34 @@ class FrankaRobot:
         """Run the motion, stopping the robot when the callback trips; returns a franky error."""
         robot = self._robot
         deadline = time.monotonic() + ctrl.end + self.motion_timeout
-        stopping = False
         try:
-            # libfranka low-pass filters the commanded torques (franky's default 100 Hz); the
-            # robot reports the filtered torque it applied (tau_J_d), which is what is recorded,
-            # so a replay sends those unfiltered (1000 Hz = libfranka's "no filter")
-            robot.move(ctrl.motion, asynchronous=True,
-                       cutoff_frequency=_NO_FILTER if plan.kind == "replay"
-                       else self.cutoff_frequency)
-            while not robot.join_motion(timeout=0.005):
-                late = time.monotonic() > deadline
-                if late and ctrl.error is None and ctrl.tripped is None:
-                    ctrl.error = TimeoutError(
-                        f"the control loop did not finish the {ctrl.end:.3f} s motion within "
-                        f"{self.motion_timeout} s of extra time")
-                if (ctrl.tripped or ctrl.error) and not stopping:
-                    stopping = True
-                    if robot.is_in_control:
-                        robot.move(ctrl.stop_motion(), asynchronous=True)
+            with no_collection_pauses():
+                return self._follow(robot, ctrl, plan, deadline)
         except BaseException as e:  # noqa: BLE001 (KeyboardInterrupt must also stop the arm)
             if not isinstance(e, Exception):
                 self._torque_stop()
                 raise
             return e
+
+    def _follow(self, robot, ctrl: _Controller, plan: _Plan, deadline: float) -> None:
+        """Start the motion and wait for its end; move the stop motion once the callback trips."""
+        stopping = False
+        # libfranka low-pass filters the commanded torques (franky's default 100 Hz); the
+        # robot reports the filtered torque it applied (tau_J_d), which is what is recorded,
+        # so a replay sends those unfiltered (1000 Hz = libfranka's "no filter")
+        robot.move(ctrl.motion, asynchronous=True,
+                   cutoff_frequency=_NO_FILTER if plan.kind == "replay"
+                   else self.cutoff_frequency)
+        while not robot.join_motion(timeout=0.005):
+            late = time.monotonic() > deadline
+            if late and ctrl.error is None and ctrl.tripped is None:
+                ctrl.error = TimeoutError(
+                    f"the control loop did not finish the {ctrl.end:.3f} s motion within "
+                    f"{self.motion_timeout} s of extra time")
+            if (ctrl.tripped or ctrl.error) and not stopping:
+                stopping = True
+                if robot.is_in_control:
+                    robot.move(ctrl.stop_motion(), asynchronous=True)
         return None
 
     def _torque_stop(self) -> None:

@@ -28,6 +28,7 @@ Every robot error ends up in the page's banner; Recover clears it.
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from collections.abc import Callable
@@ -591,6 +592,11 @@ class FrankaScene(ArmScene):
         """Called by the :class:`~incremp.web.manager.TeachingManager` that serves this scene."""
         self.robot.manager = manager
         self.safety.publish = lambda *a, **k: manager.publish(*a, **k)
+        # everything made so far (modules, the models, the scene) lives as long as the console:
+        # out of the cyclic collector, whose full passes over it stalled every thread for
+        # 30-80 ms (100-1000 ms under load), longer than the deadman's 80 ms heartbeat timeout
+        gc.collect()
+        gc.freeze()
         if self._streamer is None:
             self._streamer = _Streamer(self)
             self._streamer.start()
@@ -611,6 +617,7 @@ class FrankaScene(ArmScene):
         self.safety.close()
         if isinstance(self.robot.driver, RealFranka):
             self.robot.driver.robot.close()
+        gc.unfreeze()  # collectable again (a process may serve another console next)
 
     # -- drawing ---------------------------------------------------------------------------------
     def info(self) -> dict:
