@@ -7,6 +7,7 @@ libfranka always uses TCP port 1337, so the simulator picks the first loopback *
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import gc
 import os
@@ -41,6 +42,42 @@ with MujocoSimulator() as sim:
         print(f"Connect to the server using '{robot.hostname}' as the robot IP address")
         server.run_forever(realtime=2.0)
 """
+
+
+#: Scheduling priority (nice) of the simulator and of the test process while franky-sim tests
+#: run: a real Franka's controller is never starved by the workstation's other work, and
+#: libfranka gives its control thread real-time priority on a real-time kernel
+#: (RealtimeConfig.Enforce), so on a shared machine both processes get a higher priority here
+#: (only if allowed: root; otherwise they run at normal priority).
+PRIORITY = -10
+
+
+@contextlib.contextmanager
+def raised_priority(nice: int = PRIORITY):
+    """This process at ``nice`` (if allowed) while the block runs; back to normal after."""
+    raised = 0
+    try:
+        os.nice(nice)
+        raised = nice
+    except OSError:  # not allowed (not root): run at normal priority
+        pass
+    try:
+        yield raised
+    finally:
+        if raised:
+            os.nice(-raised)
+
+
+@contextlib.contextmanager
+def simulator(code: str = CLI):
+    """A franky-sim process (``code``: :data:`CLI` or :data:`HALF_SPEED`) and this process,
+    both at :data:`PRIORITY`; stopped after the block."""
+    sim = Sim(code, nice=PRIORITY)
+    try:
+        with raised_priority():
+            yield sim
+    finally:
+        sim.stop()
 
 
 def minimum_jerk(start, goal, duration, dt=0.001):

@@ -54,6 +54,7 @@ class FakeWorld:
         self.reflex_at: int | None = None  # cycle of the next torque motion that trips a reflex
         self.disconnect_at: int | None = None  # cycle at which the connection drops
         self.late: set[int] = set()  # cycles of the next motion whose command arrives late
+        self.skip: set[int] = set()  # cycles of the next motion whose state the client misses
         self.q = Q0.copy()
         self.dq = np.zeros(7)
         self.tau_d = np.zeros(7)
@@ -165,6 +166,10 @@ class JointImpedanceTrackingMotion:
 class TorqueStopMotion:
     def __init__(self, damping=None, ramp_duration=0.2, **_):
         self.damping, self.ramp_duration = damping, ramp_duration
+        self.callbacks = []
+
+    def register_callback(self, cb):
+        self.callbacks.append(cb)
 
 
 class _Condition:
@@ -279,9 +284,13 @@ class FakeRobot:
         if ahead > 0.001:
             time.sleep(ahead)
 
-    def _brake_to_rest(self):
+    def _brake_to_rest(self, motion=None):
         world = self.world
-        for _ in range(int(round(world.stop_time / PERIOD))):
+        callbacks = [] if motion is None else motion.callbacks
+        for k in range(int(round(world.stop_time / PERIOD))):
+            for cb in callbacks:  # a stop motion's own callbacks (a reaction's)
+                cb(State(world), Duration(PERIOD), Duration(k * PERIOD), Duration(k * PERIOD),
+                   Torques(world.tau_d))
             world.tau_d = -20.0 * world.dq  # the robot's own stop: damping to rest
             self._step()
         world.dq[:] = 0.0
@@ -290,16 +299,21 @@ class FakeRobot:
     def _run(self, motion, cutoff):
         world = self.world
         late, world.late = world.late, set()
+        skip, world.skip = world.skip, set()
         delayed = None
         t0 = time.monotonic()
         k = 0
         while True:
             self._pace(t0, k)
-            if self._stop.is_set() or any(r.condition.f(k * PERIOD) for r in motion.reactions):
-                self._brake_to_rest()  # TorqueStopMotion brings the arm to rest
+            fired = [r for r in motion.reactions if r.condition.f(k * PERIOD)]
+            if self._stop.is_set() or fired:
+                # TorqueStopMotion brings the arm to rest (a reaction's runs its callbacks)
+                self._brake_to_rest(fired[0].motion if fired else None)
                 return
             self._events(k)
-            if delayed is not None:  # the client skips this (stale) state; the late
+            if k in skip:  # the client never sees this state: the robot keeps the old torque
+                pass
+            elif delayed is not None:  # the client skips this (stale) state; the late
                 world.tau_d, delayed = delayed, None  # command is applied now
             else:
                 tau = self._cycle(k, motion, cutoff)
@@ -493,16 +507,17 @@ def test_late_commands_are_recorded_as_applied_so_the_replay_still_matches(world
     np.testing.assert_allclose(rp.trajectory.positions, ex.trajectory.positions, atol=1e-4)
 
 
-def test_a_missed_last_cycle_does_not_cut_a_finished_movement_short(world):
-    """Without a real-time kernel the client may miss any cycle's state, the last one too.
+@pytest.mark.parametrize("missed", [[1], [1, 0]], ids=["last", "last-and-after"])
+def test_a_missed_last_cycle_does_not_cut_a_finished_movement_short(world, missed):
+    """Without a real-time kernel the client may miss any cycle's state, the last ones too.
 
-    The loop then goes on past the movement's end (its next state reports the torque the
-    robot applied), so the movement is complete: its last sample is interpolated as any
-    missed one, not reported as a motion "stopped externally" (which ended the context)."""
+    The motion still ran to its end (its closing stop motion ran), so the movement is
+    complete: its last samples are interpolated as any missed one, not reported as a motion
+    "stopped externally" (which ended the context)."""
     robot = make_robot()
     tau = reach()
     n = tau.n_steps
-    world.late = {SETTLE + n - 2}  # the state of the movement's last cycle is skipped
+    world.skip = {SETTLE + n - m for m in missed}  # movement step n - 1 (and the one after)
     ex = robot.track(tau)
     rec = robot.last_recording
     assert ex.trajectory.n_steps == n and rec.n_steps == n

@@ -37,6 +37,7 @@ from franka_sim_helpers import (  # noqa: E402
     connector,
     minimum_jerk,
     sim_limits,
+    simulator,
     wait_at_rest,
 )
 from incremp.errors import (  # noqa: E402
@@ -56,9 +57,8 @@ DURATION = 1.0
 
 @pytest.fixture(scope="module")
 def sim():
-    s = Sim(HALF_SPEED)
-    yield s
-    s.stop()
+    with simulator(HALF_SPEED) as s:  # it and this process at a raised priority
+        yield s
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,6 @@ prints what it measured.
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 
@@ -30,9 +29,9 @@ from franka_sim_helpers import (  # noqa: E402
     Q0,
     Nobody,
     Once,
-    Sim,
     connector,
     minimum_jerk,
+    simulator,
     wait_at_rest,
     when,
 )
@@ -41,26 +40,12 @@ from incremp.robots.franka import CONVENTION  # noqa: E402
 from incremp.teaching.protocols import CommandProfile, Trajectory  # noqa: E402
 from incremp.teaching.safety import Deadman, StopSignal  # noqa: E402
 
-#: Scheduling priority (nice) of the simulator and of the test process while these tests run: a
-#: real Franka's controller is never starved by the workstation's other work, and libfranka gives
-#: its control thread real-time priority on a real-time kernel (RealtimeConfig.Enforce), so on
-#: a shared machine both processes get a higher priority here (only if allowed: root).
-PRIORITY = -10
-
 
 @pytest.fixture(scope="module")
 def realtime_sim():
-    s = Sim(nice=PRIORITY)
-    raised = 0
-    try:
-        os.nice(PRIORITY)
-        raised = PRIORITY
-    except OSError:
-        pass
-    yield s
-    if raised:
-        os.nice(-raised)
-    s.stop()
+    """franky-sim at wall-clock speed, it and this process at a raised priority."""
+    with simulator() as s:
+        yield s
 
 
 @pytest.fixture

@@ -160,7 +160,8 @@ def test_fr3_sim_teaches_a_context_with_the_plan_confirmed_and_the_deadman_held(
         assert s.iterations(demo.id)[0].updated
 
 
-def test_stop_ends_a_replay_latches_until_recover_and_cancels_a_waiting_plan(console, caplog):
+def test_stop_latches_until_recover_and_a_stopped_context_waits_to_be_resumed_or_ended(
+        console, caplog):
     caplog.set_level(logging.WARNING, logger="incremp.web.manager")
     page = Page(console)
     target = start_of(page) + [0.0, 0.05, 0.0]
@@ -168,42 +169,118 @@ def test_stop_ends_a_replay_latches_until_recover_and_cancels_a_waiting_plan(con
     page.safety(deadman=True)
     page.send({"type": "run", "context": target.tolist()})
     page.until_status(waiting_for="confirm")
-    page.send({"type": "stop"})  # Stop while the plan waits: the plan is cancelled
-    page.until_status(waiting_for="context")
-    page.error_with("the plan was cancelled on the page; nothing moved")
+    page.send({"type": "stop"})  # Stop while the plan waits: nothing moved, the context waits
+    status = page.until_status(waiting_for="resume")
+    assert status["context"] == pytest.approx(target.tolist(), abs=1e-4)
+    page.error_with("Stop was pressed while the plan waited; nothing moved")
     banner = page.safety(stopped="Stop pressed on the page (browser 1)")["banner"]
     assert banner["recover"] and "Recover" in banner["text"]
-    page.send({"type": "run", "context": target.tolist()})
-    page.until_status(waiting_for="confirm")
-    page.send({"type": "confirm"})  # the stop is latched: the robot refuses to move
-    page.until_status(waiting_for="context")
-    page.error_with("stop signal")
+    page.send({"type": "run"})  # the stop is latched: no resume before Recover
+    assert "press Recover first" in page.error_with("latched")["message"]
+    page.until_status(waiting_for="resume")  # it takes commands again
+    page.send({"type": "run", "context": (target + 0.01).tolist()})  # nor another context
+    page.error_with("before choosing another")
+    page.until_status(waiting_for="resume")
     page.seen.clear()
     page.send({"type": "recover"})
     page.safety(stopped=None, banner=None)
+    page.send({"type": "cancel"})  # End context
     page.until_status(waiting_for="context")
+    page.error_with("the stopped context was ended on the page")
 
+    page.send({"type": "run", "context": target.tolist()})
+    page.until_status(waiting_for="confirm")
+    page.send({"type": "cancel"})  # Cancel a plan: that context ends at once
+    page.until_status(waiting_for="context")
+    page.error_with("the plan was cancelled on the page; nothing moved")
+    page.close()
+    # a stop and a cancel are expected ends: one line each, no traceback
+    ends = [r for r in caplog.records if r.name == "incremp.web.manager"]
+    assert [" interrupted: " in r.getMessage() for r in ends] == [True, False]
+    assert "Stop was pressed" in ends[0].getMessage()
+    assert "PlanCancelled: the plan was cancelled" in ends[1].getMessage()
+    assert all(r.levelno == logging.WARNING and r.exc_info is None for r in ends)
+
+
+def _teach_to_a_second_decision(page, target) -> dict:
+    """Run, confirm, replay with a drag (eq. 1 changes tau_D), confirm: waits at iteration 1."""
     page.send({"type": "run", "context": target.tolist()})
     page.until_status(waiting_for="confirm")
     page.send({"type": "confirm"})
     page.until_status(waiting_for="decision", timeout=30)
+    page.send({"type": "drag", "target": (target + [0.05, 0, 0]).tolist(), "id": 1})
+    page.send({"type": "run"})
+    page.until_status(waiting_for="confirm", timeout=30)
+    page.send({"type": "drag", "target": None, "id": 2})
+    page.send({"type": "confirm"})
+    return page.until_status(waiting_for="decision", timeout=30)
+
+
+@pytest.mark.parametrize("how", ["stop", "release"])
+def test_a_context_stopped_mid_replay_is_resumed_after_recover_with_its_iterations(
+        console, how):
+    """A person stops (or lets go of the deadman) mid-replay to reposition: after Recover the
+    same context goes on, same iteration count, tau_D as eq. 1 left it, nothing moving
+    before the plan is shown again and confirmed with the deadman held."""
+    page = Page(console)
+    target = start_of(page) + [0.06, 0.0, 0.0]
+    page.hold()
+    page.safety(deadman=True)
+    before = _teach_to_a_second_decision(page, target)
+    assert before["iteration"] == 1 and before["refinements"] == 1
+    kept = [m for m in page.seen if m["type"] == "iteration"][-1]  # iteration 0: eq. 1's tau_D
     page.send({"type": "run"})
     page.until(lambda m: m["type"] == "step" and m["phase"] == "replaying" and m["k"] >= 20)
-    page.send({"type": "stop"})
-    page.until_status(waiting_for="context", timeout=10)
+    if how == "stop":
+        page.send({"type": "stop"})
+    else:
+        page.release()
+    status = page.until_status(waiting_for="resume", timeout=10)
+    assert status["iteration"] == 1 and status["refinements"] == 1
     err = console.scene.robot.last_error
-    assert isinstance(err, MotionStopped) and err.limit == "stop signal"
-    assert 20 <= err.step < 100  # stopped mid-replay (100 steps of 10 ms)
+    assert isinstance(err, MotionStopped) and 20 <= err.step < 100
+    page.seen.clear()
+    if how == "stop":
+        page.send({"type": "recover"})
+        page.safety(stopped=None)
+        page.until_status(waiting_for="resume")
+        page.seen.clear()
+    page.send({"type": "run"})  # Resume (the deadman may be up: nothing moves yet)
+    status = page.until_status(waiting_for="confirm", timeout=30)
+    assert status["iteration"] == 1 and status["context"] == before["context"]
+    assert not [m for m in page.seen if m["type"] in ("step", "tracked")]  # nothing ran
+    resumed = next(m for m in page.seen if m["type"] == "context")
+    assert resumed["resumed"] is True
+    last = next(m for m in page.seen if m["type"] == "iteration")  # the page redraws it
+    assert last["index"] == 0 and last["tau_desired_next"] == kept["tau_desired_next"]
+    if how == "release":
+        page.send({"type": "confirm"})  # a fresh press is needed
+        assert "hold the deadman" in page.error_with("hold the deadman")["message"]
+        page.hold()
+        page.safety(deadman=True)
+    page.send({"type": "confirm"})
+    tracked = page.until(lambda m: m["type"] == "tracked", timeout=30)
+    assert tracked["index"] == 1  # the same iteration, tracked again: tau_D as eq. 1 left it
+    assert tracked["tau_desired"] == kept["tau_desired_next"]
+    _accept_one_demonstration(page, console.store, indices=[0, 1])
+
+
+def _accept_one_demonstration(page, store, indices) -> None:
+    """Accept: the store holds one complete demonstration with these iterations."""
+    page.until_status(waiting_for="decision", timeout=30)
+    page.send({"type": "accept"})
+    update = page.until(lambda m: m["type"] == "update")
     page.close()
-    # a cancel, a refusal and a stop are expected ends: one line each, no traceback
-    ends = [r for r in caplog.records if r.name == "incremp.web.manager"]
-    assert len(ends) == 3
-    assert all(" ended: " in r.getMessage() and "stop" in r.getMessage().lower() for r in ends)
-    assert all(r.levelno == logging.WARNING and r.exc_info is None for r in ends)
+    assert update["n_samples"] == 1.0
+    with open_store(store, read_only=True) as s:
+        demos = s.demonstrations("fr3-sim")
+        assert len(demos) == 1 and demos[0].complete  # one demonstration, not a second start
+        assert [it.index for it in s.iterations(demos[0].id)] == indices
+        assert s.iterations(demos[0].id)[0].updated
 
 
 @pytest.mark.parametrize("how", ["release", "disconnect"])
-def test_a_released_deadman_or_a_closed_page_ends_a_replay(console, how):
+def test_a_released_deadman_or_a_closed_page_stops_a_replay(console, how):
     page = Page(console)
     target = start_of(page) + [0.0, 0.05, 0.0]
     page.hold()
@@ -219,7 +296,7 @@ def test_a_released_deadman_or_a_closed_page_ends_a_replay(console, how):
     else:
         page.close()
     deadline = time.monotonic() + 10
-    while console.manager.status()["waiting_for"] != "context":
+    while console.manager.status()["waiting_for"] != "resume":  # the context waits
         assert time.monotonic() < deadline, "the replay did not end"
         time.sleep(0.01)
     err = console.scene.robot.last_error

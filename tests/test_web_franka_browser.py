@@ -38,6 +38,27 @@ def panel(page) -> dict:
     return page.evaluate("window.incrempPanel.state()")
 
 
+def _resume_on_a_new_page(page, held) -> None:
+    """The stopped context waits with a Resume / End box, also on a reloaded page."""
+    box = page.get_by_test_id("resume-box")
+    assert box.is_visible() and "0 iteration(s)" in box.inner_text()  # stopped in the first
+    assert "nothing moves" in box.inner_text()
+    assert page.get_by_test_id("resume").is_enabled()  # a deadman trip needs no Recover
+    assert "Resume" in page.get_by_test_id("status").inner_text()
+    # a new page (the old one's close trips the deadman again): the deadman's own trip is
+    # lowered by the next press, so the new page does not repeat it as a standing stop
+    page.reload()
+    wait_status(page, "s.waiting_for === 'resume'")
+    page.wait_for_function("document.querySelector('[data-testid=deadman-state]')"
+                           ".dataset.held === 'false'")
+    assert held.inner_text() == "deadman released: the robot does not move"
+    page.get_by_test_id("resume").click()  # the plan is shown again; nothing moves
+    wait_status(page, "s.waiting_for === 'confirm'")
+    assert page.get_by_test_id("plan").is_visible()
+    page.get_by_test_id("cancel").click()
+    wait_status(page, "s.waiting_for === 'context'")
+
+
 def test_holding_and_releasing_the_deadman_key_stops_a_replay_on_fr3_sim(page, tmp_path):
     # 300 replay steps of 10 ms. The heartbeat timeout is 0.5 s, not 80 ms: headless Chromium
     # rendering in software on a loaded 2-core machine beats late now and then (gaps > 100 ms
@@ -76,19 +97,13 @@ def test_holding_and_releasing_the_deadman_key_stops_a_replay_on_fr3_sim(page, t
         beats = panel(page)["beats"]
         print(f"heartbeats sent: {beats}, longest gap {panel(page)['maxGapMs']:.0f} ms")
         page.keyboard.up("Space")
-        wait_status(page, "s.waiting_for === 'context'", timeout=10_000)
+        wait_status(page, "s.waiting_for === 'resume'", timeout=10_000)  # the context waits
         page.wait_for_function("document.querySelector('[data-testid=deadman-state]')"
                                ".dataset.held === 'false'")
         screenshot(page, tmp_path, "fr3-sim-deadman-released.png")
         banner = page.get_by_test_id("robot-banner")
         assert banner.is_visible() and "released" in banner.inner_text()
-        # a new page (the old one's close trips the deadman again): the deadman's own trip is
-        # lowered by the next press, so the new page does not repeat it as a standing stop
-        page.reload()
-        wait_status(page, "s.waiting_for === 'context'")
-        page.wait_for_function("document.querySelector('[data-testid=deadman-state]')"
-                               ".dataset.held === 'false'")
-        assert held.inner_text() == "deadman released: the robot does not move"
+        _resume_on_a_new_page(page, held)
     finally:
         server.stop()
         scene.close()

@@ -24,7 +24,7 @@ if not hasattr(franky, "JointImpedanceTrackingMotion"):
 pytest.importorskip("franky_sim", reason="franky-sim is not installed (pip install franky-sim)")
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
-from franka_sim_helpers import HALF_SPEED, SETTLE_STIFFNESS, Once, Sim, sim_limits  # noqa: E402
+from franka_sim_helpers import HALF_SPEED, SETTLE_STIFFNESS, Once, sim_limits, simulator  # noqa: E402
 from incremp.store import open_store  # noqa: E402
 from incremp.web.app import create_app  # noqa: E402
 from incremp.web.franka_scene import FrankaScene  # noqa: E402
@@ -58,9 +58,8 @@ class UpwardPush:
 
 @pytest.fixture(scope="module")
 def sim():
-    s = Sim(HALF_SPEED)
-    yield s
-    s.stop()
+    with simulator(HALF_SPEED) as s:  # it and this process at a raised priority
+        yield s
 
 
 @pytest.fixture(autouse=True)

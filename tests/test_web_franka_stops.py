@@ -17,7 +17,6 @@ also stops the arm) ended early.
 from __future__ import annotations
 
 import gc
-import os
 import threading
 import time
 
@@ -32,7 +31,7 @@ if not hasattr(franky, "JointImpedanceTrackingMotion"):
 pytest.importorskip("franky_sim", reason="franky-sim is not installed (pip install franky-sim)")
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
-from franka_sim_helpers import SETTLE_STIFFNESS, Once, Sim, sim_limits  # noqa: E402
+from franka_sim_helpers import SETTLE_STIFFNESS, Once, sim_limits, simulator  # noqa: E402
 from incremp.errors import MotionStopped  # noqa: E402
 from incremp.web.app import create_app  # noqa: E402
 from incremp.web.franka_scene import FrankaScene  # noqa: E402
@@ -40,7 +39,6 @@ from incremp.web.manager import TeachingManager  # noqa: E402
 from incremp.web.server import ServerThread  # noqa: E402
 from test_web_franka import Page  # noqa: E402
 
-PRIORITY = -10  # as test_franka_stops.py (only if allowed: root)
 #: what the stop's message says, per trigger
 EXPECTED = {"release": "released", "disconnect": "disconnected", "stop": "Stop pressed"}
 #: attempts before giving up when the replay was stopped before the event (see above)
@@ -68,13 +66,11 @@ class Trip:
 
 @pytest.fixture(scope="module")
 def console(tmp_path_factory):
-    sim = Sim(nice=PRIORITY)
-    raised = 0
-    try:
-        os.nice(PRIORITY)
-        raised = PRIORITY
-    except OSError:
-        pass
+    with simulator() as sim:
+        yield from _served(sim, tmp_path_factory)
+
+
+def _served(sim, tmp_path_factory):
     trip = Trip()
     scene = FrankaScene(sim.host, duration=3.0, first_speed=1.0, limits=sim_limits(), push=trip,
                         push_threshold=None,
@@ -87,17 +83,15 @@ def console(tmp_path_factory):
     finally:
         scene.close()
         gc.collect()
-        if raised:
-            os.nice(-raised)
-        sim.stop()
 
 
-def _wait_context(manager, deadline_s=30.0):
+def _wait_context(manager, waiting=("context",), deadline_s=30.0) -> str:
     deadline = time.monotonic() + deadline_s
-    while manager.status()["waiting_for"] != "context":
+    while (now := manager.status()["waiting_for"]) not in waiting:
         assert time.monotonic() < deadline, f"the console did not end the context: " \
                                             f"{manager.status()}"
         time.sleep(0.005)
+    return now
 
 
 def _attempt(console, how: str):
@@ -140,12 +134,15 @@ def _attempt(console, how: str):
     if status["waiting_for"] == "decision":
         console.trip.event = event
         page.send({"type": "run"})
-    _wait_context(console.manager)
+    waiting = _wait_context(console.manager, ("context", "resume"))  # a stop: it waits
     err = console.scene.robot.last_error
     if how == "stop" and "event" in times:  # STOP stays latched until Recover
         page.seen.clear()
         page.send({"type": "recover"})
         page.safety(stopped=None)
+    if waiting == "resume":  # end the stopped context: the next attempt starts afresh
+        page.send({"type": "cancel"})
+        _wait_context(console.manager)
     page.close()  # (again, after a disconnect): the next attempt's page takes control
     if "event" not in times or not isinstance(err, MotionStopped):
         print(f"{how}: stopped before the event ({err}); again")

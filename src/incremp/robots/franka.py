@@ -473,9 +473,15 @@ class _Controller:
         q0 = q_a[0] if self.n_a else plan.start
         motion.set_reference(franky.JointReference(q=q0, dq=np.zeros(N_JOINTS)))
         motion.register_callback(self)
+        finish = self.stop_motion()  # the end of the movement: it ran to its last cycle
+        finish.register_callback(self._finished)
         motion.add_reaction(franky.Reaction(
-            franky.Measure.REL_TIME > self.end + 0.5 * CONTROL_PERIOD, self.stop_motion()))
+            franky.Measure.REL_TIME > self.end + 0.5 * CONTROL_PERIOD, finish))
         self.motion = motion
+
+    def _finished(self, state, time_step, rel_time, abs_time, command) -> None:
+        """The closing stop motion's cycles: the movement was complete (cycles may be missed)."""
+        self.buf.reached = self.n
 
     def stop_motion(self):
         """End a torque motion gracefully (franky's TorqueStopMotion, a short ramp)."""

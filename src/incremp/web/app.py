@@ -311,8 +311,8 @@ class Console:
         if self._no_panel(client, "stop"):
             return
         self.safety.press_stop(f"Stop pressed on the page (browser {client.id})")
-        if self.manager.status().get("waiting_for") == "confirm":
-            self.manager.submit(ClientMessage("cancel"), client.id)
+        if self.manager.status().get("waiting_for") == "confirm":  # the context then waits
+            self.manager.submit(ClientMessage("stop"), client.id)
 
     def deadman(self, client: _Client, msg: ClientMessage) -> None:
         """The deadman key/button and its heartbeat (the controlling browser's only)."""
@@ -332,7 +332,8 @@ class Console:
                         f" (incremp teach franka / fr3-sim have one)")
             return None
         waiting = self.manager.status().get("waiting_for")
-        if msg.type in ("confirm", "cancel") and waiting != "confirm":
+        if msg.type == "confirm" and waiting != "confirm" or (
+                msg.type == "cancel" and waiting not in ("confirm", "resume")):
             return f"nothing to {msg.type}: no plan is waiting to be run"
         moves = msg.type in ("confirm", "move_to_start") or (msg.type == "run"
                                                              and waiting == "decision")

@@ -605,6 +605,16 @@ class FrankaScene(ArmScene):
         """``recover`` / ``move_to_start`` from the page (the teaching thread runs it)."""
         return self.robot.command(kind)
 
+    def resume_refusal(self) -> str | None:
+        """Why a stopped context may not be resumed now (a latched Stop), or ``None``.
+
+        A deadman trip is lowered by the next press; a Stop stays latched until Recover.
+        """
+        stop = self.safety.stop
+        if stop.is_set and not stop.reason.startswith("deadman:"):
+            return f"the stop is latched ({stop.reason}): press Recover first, then Resume"
+        return None
+
     def close(self) -> None:
         """Stop the streaming thread and the deadman's watchdog; drop the robot's connection.
 

@@ -78,6 +78,13 @@ def _no_publish(message: dict, to: int | None = None, droppable: bool = False) -
     return None
 
 
+class _Restart:
+    """Teach the context again from the model's guess (a stopped context was discarded)."""
+
+
+_RESTART = _Restart()
+
+
 class _LiveRobot:
     """The scene's robot with the phases announced and the tracked run played back in real time."""
 
@@ -116,6 +123,10 @@ class _LiveRobot:
 
 class _Discarded(Exception):
     """The person discarded the context being taught (raised from the decision wait)."""
+
+
+class PlanCancelled(MotionStopped):
+    """The person cancelled the plan shown (Cancel): the context ends, nothing moved."""
 
 
 class _NotRecorded(Exception):
@@ -469,6 +480,8 @@ class TeachingManager:
             cmd = self._commands.get()
             if cmd is None or self._stop.is_set():
                 raise Stopped("the server is shutting down")
+            if cmd.message.type == "stop" and waiting_for != "confirm":
+                continue  # Stop meant a plan that has gone meanwhile; its latch stops the rest
             if cmd.message.type not in ROBOT_COMMANDS:
                 return cmd
             self._robot_command(cmd)
@@ -495,26 +508,26 @@ class TeachingManager:
         """One context: infer, refine with the person, update on ``accept`` (Algorithm 1).
 
         Anything raised while teaching (an overflowing prediction, a robot fault, a store
-        failure) ends this context with an error message to the page; the thread lives on.
+        failure) ends this context with an error message to the page; the thread lives on. On
+        a robot console a stopped motion (Stop, a released deadman, a limit, a robot fault)
+        does not: the context waits (``waiting_for: "resume"``) until the person resumes it
+        from its last recorded ``tau_D`` and iteration, or ends it (:meth:`_await_resume`).
         """
         session = self.session
-        try:
-            record = self._teach_until_kept(context, resume)
-        except Stopped:
-            raise
-        except _NotRecorded as exc:
-            self._end_context(f"the update was not recorded: {exc.__cause__}")
-            self._reload()
-            return
-        except Exception as exc:
-            if isinstance(exc, (SafetyError, RobotError)):
-                # A stop, a deadman release, a limit or a robot fault: an expected end, not a bug.
-                log.warning("teaching context %s ended: %s: %s", context, type(exc).__name__, exc)
-            else:
-                log.exception("teaching context %s failed", context)
-            self._end_context(f"teaching this context stopped: {type(exc).__name__}: {exc} "
-                              "(its iterations so far are in the store; choose a context to go on)")
-            return
+        while True:
+            try:
+                record = self._teach_until_kept(context, resume)
+                break
+            except Stopped:
+                raise
+            except _NotRecorded as exc:
+                self._end_context(f"the update was not recorded: {exc.__cause__}")
+                self._reload()
+                return
+            except Exception as exc:
+                resume = self._after_failure(context, exc)
+                if resume is None:
+                    return
         with self._lock:
             self._active = None
         try:
@@ -523,6 +536,80 @@ class TeachingManager:
             log.exception("announcing the update of context %s failed", context)
             self.publish({"type": "error", "message": "the context was taught and stored, but "
                           f"showing it failed: {type(exc).__name__}: {exc}"})
+
+    def _after_failure(self, context, exc: Exception) -> ResumePoint | _Restart | None:
+        """Why teaching ``context`` stopped, told; where it goes on (``None``: it ended)."""
+        what = f"{type(exc).__name__}: {exc}"
+        expected = isinstance(exc, (SafetyError, RobotError))
+        pausable = expected and not isinstance(exc, PlanCancelled) and self._robot_console
+        if expected:  # a stop, a deadman release, a limit or a robot fault: not a bug
+            log.warning("teaching context %s %s: %s", context,
+                        "interrupted" if pausable else "ended", what)
+        else:
+            log.exception("teaching context %s failed", context)
+        if not pausable:
+            self._end_context(f"teaching this context stopped: {what} (its iterations so far "
+                              "are in the store; choose a context to go on)")
+            return None
+        return self._await_resume(context, what)
+
+    @property
+    def _robot_console(self) -> bool:
+        return getattr(self.scene, "robot_command", None) is not None
+
+    def _await_resume(self, context, what: str) -> ResumePoint | _Restart | None:
+        """A motion stopped mid-context: wait until the person resumes or ends the context.
+
+        ``run`` (no context, or this one) resumes it from the store's record, as a restarted
+        console would (:meth:`resume_point`: the last ``tau_D``, the next iteration index);
+        its next plan is shown and waits for a confirm with the deadman held, as every plan
+        does. ``cancel`` ends it (its iterations stay in the store, incomplete), ``discard``
+        marks it discarded and teaches it again from the model's guess. Robot commands
+        (Recover, Move to start) are carried out meanwhile.
+        """
+        with self._lock:
+            active = self._active
+            n = 0 if active is None else active.n_iterations
+        self.publish({"type": "error", "message": (
+            f"the motion stopped: {what}. The context waits at iteration {n}: press Recover if "
+            "the banner asks, then Resume (Run): its plan is shown again and moves only when "
+            "you hold the deadman and press Move; or Cancel to end it (its iterations stay in "
+            "the store)")})
+        while True:
+            cmd = self._take("resume")
+            msg = cmd.message
+            if msg.type == "cancel":
+                self._end_context("the stopped context was ended on the page (its iterations "
+                                  "so far are in the store); choose a context to go on")
+                return None
+            if msg.type == "discard":
+                self._discard(context)
+                return _RESTART
+            refusal = self._resume_refusal(context, msg)
+            if refusal is not None:
+                self._reply(cmd, refusal)
+                continue
+            resume = self.resume_point()
+            if resume is None or not np.allclose(resume.context, context, atol=1e-9):
+                self._end_context("the stopped context cannot be resumed (the skill changed "
+                                  "in the store meanwhile); choose a context to go on")
+                return None
+            return resume
+
+    def _resume_refusal(self, context, msg: ClientMessage) -> str | None:
+        """Why ``msg`` does not resume the stopped context now (``None``: it does)."""
+        if msg.type != "run":
+            return ("a motion stopped mid-context: 'run' resumes it (Resume), 'cancel' ends "
+                    "it, 'discard' teaches it again from the model's guess")
+        if msg.context is not None and not np.allclose(msg.context, context, atol=1e-9):
+            return ("a stopped context waits: resume it ('run' without a context) or end it "
+                    "('cancel') before choosing another")
+        refusal = getattr(self.scene, "resume_refusal", None)
+        return None if refusal is None else refusal()
+
+    def _discard(self, context) -> None:
+        demo = self.recorder.discard()  # marked in the store: never resumed or exported
+        self.publish({"type": "discarded", "context": rounded(context), "demonstration": demo})
 
     def _announce_update(self, new: ContextualModel, record: ContextRecord) -> None:
         c = record.context
@@ -540,16 +627,15 @@ class TeachingManager:
             "max_iterations": self.max_iterations,
         })
 
-    def _teach_until_kept(self, context, resume: ResumePoint | None):
+    def _teach_until_kept(self, context, resume: ResumePoint | _Restart | None):
         """``session.teach``, started again from the model's guess after each discard."""
         while True:
             try:
-                return self.session.teach(context, resume=resume)
+                return self.session.teach(
+                    context, resume=resume if isinstance(resume, ResumePoint) else None)
             except _Discarded:  # the model is untouched (copy-on-accept): nothing to undo
                 resume = None
-                demo = self.recorder.discard()  # marked in the store: never resumed or exported
-                self.publish({"type": "discarded", "context": rounded(context),
-                              "demonstration": demo})
+                self._discard(context)
 
     def _context_started(
         self, c: NDArray[np.float64], tau_inferred: Trajectory, resume: ResumePoint | None
@@ -651,7 +737,10 @@ class TeachingManager:
             if kind == "discard":
                 raise _Discarded
             if kind == "cancel":
-                raise MotionStopped("the plan was cancelled on the page; nothing moved",
+                raise PlanCancelled("the plan was cancelled on the page; nothing moved",
+                                 limit="stop signal", step=0)
+            if kind == "stop":  # Stop pressed while the plan waited (the app hands it on)
+                raise MotionStopped("Stop was pressed while the plan waited; nothing moved",
                                     limit="stop signal", step=0)
             self._reply(cmd, "the robot waits for you to confirm the plan shown (Move), or "
                              "to cancel it")

@@ -126,6 +126,7 @@
       const doing = s.phase !== "idle" ? s.phase
         : s.waiting_for === "decision" ? "waiting for the teacher to run or accept"
         : s.waiting_for === "confirm" ? "waiting for the teacher to confirm the plan"
+        : s.waiting_for === "resume" ? "a motion stopped: waiting for the teacher to resume or end"
         : "waiting for the teacher to choose a context";
       return `watching (read-only): ${doing}`;
     }
@@ -146,6 +147,9 @@
     if (s.waiting_for === "context") return "choose a context and press Run";
     if (s.waiting_for === "confirm") {
       return "check the plan shown, then hold the deadman and press Move (or Cancel)";
+    }
+    if (s.waiting_for === "resume") {
+      return "the motion stopped: Recover if asked, then Resume (the plan is shown again) or End";
     }
     return s.phase || "…";
   }

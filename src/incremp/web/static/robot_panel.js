@@ -104,6 +104,15 @@ function build(safety) {
         <button id="robot-cancel" data-testid="cancel" title="do not run it: the context ends">Cancel</button>
       </div>
     </div>
+    <div id="robot-resume" class="robot-plan" data-testid="resume-box" hidden>
+      <p id="robot-resume-text"></p>
+      <div class="robot-row">
+        <button id="robot-resume-run" class="primary" data-testid="resume"
+          title="go on with this context: its plan is shown again (nothing moves yet)">Resume</button>
+        <button id="robot-resume-end" data-testid="end-context"
+          title="end this context (its iterations stay in the store)">End context</button>
+      </div>
+    </div>
     <div class="robot-row">
       <button id="robot-recover" data-testid="recover" title="clear a stop or a robot error">Recover</button>
       <button id="robot-move-to-start" data-testid="move-to-start"
@@ -119,6 +128,8 @@ function build(safety) {
     window.incremp.command({ type: "move_to_start" }));
   $("robot-confirm").addEventListener("click", () => window.incremp.command({ type: "confirm" }));
   $("robot-cancel").addEventListener("click", () => window.incremp.command({ type: "cancel" }));
+  $("robot-resume-run").addEventListener("click", () => window.incremp.command({ type: "run" }));
+  $("robot-resume-end").addEventListener("click", () => window.incremp.command({ type: "cancel" }));
   const dm = $("robot-deadman");
   dm.addEventListener("pointerdown", (e) => {
     e.preventDefault();
@@ -245,6 +256,20 @@ function render() {
     text("robot-plan-text", `The plan is shown (blue ghost, dark path); nothing moves until you ` +
       `hold the deadman and press Move. It runs ${speed}. ${where}`);
     $("robot-plan").dataset.aligned = String(plan.aligned);
+  }
+  // a motion stopped mid-context: it waits to be resumed (from its last tau_D) or ended
+  const resuming = s.waiting_for === "resume";
+  $("robot-resume").hidden = !resuming;
+  const latched = latchedStop(safety.stopped);
+  $("robot-resume-run").disabled = !(mine && resuming && !latched);
+  $("robot-resume-end").disabled = !(mine && resuming);
+  if (resuming) {
+    const c = (s.context || []).map((v) => Number(v).toFixed(3)).join(", ");
+    text("robot-resume-text", `The motion stopped; the target (${c}) waits with its ` +
+      `${s.iteration} iteration(s) and its last plan kept. ` + (latched
+      ? "Press Recover first (the stop is latched), then Resume. "
+      : "Resume shows its plan again: nothing moves until you hold the deadman and press " +
+        "Move. ") + "End context keeps its iterations in the store, unfinished.");
   }
   const f = panel.force;
   text("robot-force", f ? `${Math.hypot(...f).toFixed(1)} N` : "–");
