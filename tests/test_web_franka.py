@@ -511,3 +511,53 @@ def test_a_robot_console_keeps_what_it_was_built_from_out_of_the_collector(tmp_p
         scene.close()
     assert gc.get_freeze_count() == 0
     assert any(o is scene for o in gc.get_objects())
+
+
+def test_fr3_sim_keeps_the_arm_where_it_stopped_and_move_to_start_brings_it_back(tmp_path):
+    """On fr3-sim the arm stays where its last motion left it (here: where the mouse pulled it
+    in a replay); a plan further from it than the alignment bound is refused until Move to
+    start (deadman held) glides it there, streamed to the page as the real Franka's is."""
+    scene = FrankaScene(None, duration=1.0, first_speed=1.0, deadman_timeout=0.5,
+                        max_approach=0.05)
+    manager = TeachingManager(scene, tmp_path / "far.db", track_speed=0.0)
+    try:
+        with ServerThread(create_app(manager)) as srv:
+            page = Page(srv)
+            start = scene.robot.start
+            target = start_of(page) + [0.08, 0.0, 0.0]
+            page.hold()
+            page.safety(deadman=True)
+            page.send({"type": "run", "context": target.tolist()})
+            page.until_status(waiting_for="confirm")
+            assert page.find(lambda m: m["type"] == "plan")["aligned"]
+            page.send({"type": "confirm"})
+            page.until_status(waiting_for="decision", timeout=30)
+            page.send({"type": "drag", "target": (target + [0.1, 0, 0]).tolist(), "id": 1})
+            page.send({"type": "run"})  # the replay: the mouse pulls the hand away
+            page.until_status(waiting_for="confirm", timeout=30)  # eq. 1's plan
+            page.send({"type": "drag", "target": None, "id": 2})
+            away = scene.robot.driver.alignment(start)
+            assert away > 0.05  # the arm stays where the replay left it
+            plan = [m for m in page.seen if m["type"] == "plan"][-1]  # eq. 1's plan
+            assert not plan["aligned"] and plan["start_distance"] == pytest.approx(away, abs=0.02)
+            page.seen.clear()
+            robot = page.until(lambda m: m["type"] == "robot", timeout=10)  # drawn there
+            np.testing.assert_allclose(robot["ee"], scene.sim.forward_kinematics(
+                scene.robot.driver.q), atol=1e-3)
+            page.send({"type": "confirm"})
+            page.error_with("press Move to start")
+            page.until_status(waiting_for="confirm")
+            page.seen.clear()
+            page.send({"type": "move_to_start"})
+            page.until_status(phase="moving")
+            plan = page.until(lambda m: m["type"] == "plan", timeout=30)
+            assert plan["aligned"] and plan["start_distance"] < 1e-3
+            moving = [m for m in page.seen if m["type"] == "step" and m["phase"] == "moving"]
+            assert len(moving) > 5  # the page saw the arm glide back
+            dist = [float(np.linalg.norm(np.array(m["ee"]) - robot["ee"])) for m in moving]
+            assert dist[-1] > dist[0]  # away from where it was
+            page.send({"type": "confirm"})
+            page.until_status(waiting_for="decision", timeout=30)
+            page.close()
+    finally:
+        scene.close()

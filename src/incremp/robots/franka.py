@@ -614,6 +614,28 @@ class _Controller:
         self.motion.set_reference(franky.JointReference(q=q, dq=zeros))
 
 
+def approach_path(q_now: ArrayLike, start: ArrayLike, limits: SafetyLimits, speed: float,
+                  dt: float, tolerance: float = 0.0
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A minimum-jerk path (positions, velocities every ``dt``) from ``q_now`` to ``start``.
+
+    At ``speed`` times the velocity and acceleration limits: its duration ``T`` keeps the peak
+    velocity ``1.875 d / T`` and the peak acceleration ``5.774 d / T^2`` of every joint (``d``
+    its distance) within them, and is at least 0.2 s. Empty if no joint is further than
+    ``tolerance``. The Franka's approach and Move to start, and the simulated FR3's.
+    """
+    q_now, start = np.asarray(q_now, dtype=float), np.asarray(start, dtype=float)
+    n = q_now.shape[0]
+    d = np.abs(start - q_now)
+    if float(np.max(d)) <= tolerance:
+        return np.empty((0, n)), np.empty((0, n))
+    v = (limits.velocity if limits.velocity is not None else np.full(n, 1.0)) * speed
+    a = (limits.acceleration if limits.acceleration is not None else np.full(n, 5.0)) * speed
+    duration = max(0.2, float(np.max(1.875 * d / v)), float(np.max(np.sqrt(5.774 * d / a))))
+    q = minimum_jerk(q_now, start, duration, dt).positions
+    return q, np.gradient(q, dt, axis=0)
+
+
 @contextlib.contextmanager
 def no_collection_pauses():
     """Python's cyclic garbage collector stays off while the block runs (a motion).
@@ -1154,15 +1176,8 @@ class FrankaRobot:
         Its duration ``T`` keeps the peak velocity ``1.875 d / T`` and the peak acceleration
         ``5.774 d / T^2`` of every joint (``d`` its distance) within the scaled limits.
         """
-        d = np.abs(start - q_now)
-        if float(np.max(d)) <= self.start_tolerance:
-            return np.empty((0, N_JOINTS)), np.empty((0, N_JOINTS))
-        lim = self.limits
-        v = (lim.velocity if lim.velocity is not None else np.full(N_JOINTS, 1.0)) * speed
-        a = (lim.acceleration if lim.acceleration is not None else np.full(N_JOINTS, 5.0)) * speed
-        duration = max(0.2, float(np.max(1.875 * d / v)), float(np.max(np.sqrt(5.774 * d / a))))
-        q = minimum_jerk(q_now, start, duration, CONTROL_PERIOD).positions
-        return q, np.gradient(q, CONTROL_PERIOD, axis=0)
+        return approach_path(q_now, start, self.limits, speed, CONTROL_PERIOD,
+                             self.start_tolerance)
 
     def _translate(self, e: BaseException, doing: str, partial: Execution | None) -> RobotError:
         """A franky exception as a RobotError subclass (the connection is dropped if lost)."""

@@ -42,7 +42,9 @@ from incremp.robots.franka import (
     FR3_JOINTS,
     FR3_MJCF,
     FrankaRobot,
+    LiveState,
     RobotStatus,
+    approach_path,
     default_start,
     fr3_limits,
     fr3_mujoco_options,
@@ -153,9 +155,11 @@ class _StoppableTeacher:
 
     def __init__(self, teacher: Teacher | None, stop: StopSignal):
         self.teacher, self.stop, self.since = teacher, stop, stop.count
+        self.q: NDArray[np.float64] | None = None  # the arm at the latest step
 
     def disturbance(self, observation: Observation) -> NDArray[np.float64]:
         k = int(observation.step)
+        self.q = np.asarray(observation.q, dtype=float)
         if self.stop.is_set or self.stop.count != self.since:
             raise MotionStopped(f"replay stopped at step {k}: {self.stop.reason or 'stop'}",
                                 limit="stop signal", step=k)
@@ -167,13 +171,31 @@ class _StoppableTeacher:
 class SimulatedFR3:
     """The simulated FR3 behind the console's robot calls (``teach fr3-sim``).
 
-    The simulation starts every motion at the model's start pose, so there is no approach and
-    nothing to align; a track is simulated at once (the page plays it back), and a replay runs
-    in real time, step by step, checking the stop signal (the deadman's too) at every step.
+    The arm stays where its last motion left it (the end of a track or replay, where a stop
+    caught it, where the mouse pushed it): the page draws it there and the plan box says how
+    far it is from the plan's start. The MuJoCo simulation itself starts every run from its
+    rest state at the start pose, so each motion first glides the arm to the start as the
+    Franka's approach does (a minimum-jerk path at ``approach_speed`` of the FR3's velocity and
+    acceleration limits, in real time, every 10 ms step checking the stop signal and the
+    deadman, streamed to the page); Move to start goes there at half that speed. A track is
+    then simulated at once (the page plays it back), a replay runs in real time, step by
+    step, checking the stop signal (the deadman's too) at every step.
+
+    Args:
+        robot: the :class:`~incremp.robots.mujoco.MujocoRobot` of the FR3.
+        safety: the console's :class:`SafetyPanel`.
+        approach_speed: fraction of the velocity/acceleration limits of the approach.
+        start_tolerance: no approach when every joint is this close to the start (rad).
     """
 
-    def __init__(self, robot, safety: SafetyPanel):
+    def __init__(self, robot, safety: SafetyPanel, *, approach_speed: float = 0.2,
+                 start_tolerance: float = 1e-3):
         self.robot, self.safety = robot, safety
+        self.approach_speed, self.start_tolerance = float(approach_speed), float(start_tolerance)
+        self.limits = fr3_limits()
+        self._live: LiveState | None = None  # while the arm glides
+        self._busy = False  # while MuJoCo runs a track or replay (the page's teacher streams)
+        self._rest = self._at(robot.initial_positions)
 
     @property
     def dt(self) -> float:
@@ -185,19 +207,70 @@ class SimulatedFR3:
         """The simulated FR3's joint limits, if the robot states them."""
         return getattr(self.robot, "position_limits", None)
 
+    @property
+    def q(self) -> NDArray[np.float64]:
+        """Where the arm is now (rad)."""
+        return self._rest.q.copy()
+
+    def _at(self, q, phase: str = "idle") -> LiveState:
+        q = np.array(q, dtype=float)
+        ee = np.asarray(self.robot.forward_kinematics(q), dtype=float)
+        z = np.zeros(3)
+        return LiveState(time.monotonic(), phase, -1 if phase != "idle" else 0, q,
+                         np.zeros_like(q), ee, z, z)
+
     def _may_move(self) -> None:
         self.safety.stop.check()
         self.safety.deadman.check()
 
+    def _glide(self, target: ArrayLike, speed: float, phase: str) -> None:
+        """Move the arm to ``target`` in real time, checking stop and deadman every step."""
+        q, _ = approach_path(self._rest.q, target, self.limits, speed, self.dt,
+                             self.start_tolerance)
+        stop, since = self.safety.stop, self.safety.stop.count
+        start = time.monotonic()
+        try:
+            for k, qk in enumerate(q):
+                if stop.is_set or stop.count != since or not self.safety.deadman.held:
+                    raise MotionStopped(
+                        f"{phase.replace('_', ' ')} stopped at step {k} of {len(q)}: "
+                        f"{stop.reason or 'the deadman is not held'}",
+                        limit="stop signal" if stop.reason else "deadman", step=k)
+                self._live = self._at(qk, phase)
+                self._rest = self._at(qk)
+                wait = start + (k + 1) * self.dt - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+        finally:
+            self._live = None
+
+    def _ran(self, call, *args):
+        """A MuJoCo run (the page's teacher streams it); the arm ends where it ended."""
+        self._busy = True
+        try:
+            execution = call(*args)
+        finally:
+            self._busy = False
+        self._rest = self._at(execution.trajectory.positions[-1])
+        return execution
+
     def track(self, tau: Trajectory) -> Execution:
-        """Track ``tau`` (simulated at once)."""
+        """Glide to the plan's start, then track ``tau`` (simulated at once)."""
         self._may_move()
-        return self.robot.track(tau)
+        self._glide(tau.positions[0], self.approach_speed, "approach")
+        return self._ran(self.robot.track, tau)
 
     def replay(self, commands: CommandProfile, teacher: Teacher | None = None) -> Execution:
-        """Replay ``commands`` in real time while ``teacher`` (the page) pushes."""
+        """Glide to the start, then replay ``commands`` in real time while the page pushes."""
         self._may_move()
-        return self.robot.replay(commands, _StoppableTeacher(teacher, self.safety.stop))
+        self._glide(self.robot.initial_positions, self.approach_speed, "approach")
+        stoppable = _StoppableTeacher(teacher, self.safety.stop)
+        try:
+            return self._ran(self.robot.replay, commands, stoppable)
+        except MotionStopped:
+            if stoppable.q is not None:
+                self._rest = self._at(stoppable.q)  # the arm stays where the stop caught it
+            raise
 
     def status(self) -> RobotStatus:
         """Always ready (a simulation has no error states)."""
@@ -208,16 +281,22 @@ class SimulatedFR3:
         return None
 
     def move_to_start(self, start: ArrayLike) -> None:
-        """Nothing moves: every simulated motion starts at the start."""
-        self._may_move()  # every simulated motion starts there anyway
+        """Glide to ``start`` at half the approach speed (stop and deadman checked)."""
+        self._may_move()
+        self._glide(start, self.approach_speed / 2, "move_to_start")
 
     def alignment(self, start: ArrayLike) -> float:
-        """Always aligned."""
-        return 0.0
+        """How far (rad, largest joint) the arm is from ``start`` now."""
+        return float(np.max(np.abs(self._rest.q - np.asarray(start, dtype=float))))
 
-    def live_state(self, max_age: float = 0.05):
-        """No live state: the page's teacher streams each replay step itself."""
-        return None
+    def live_state(self, max_age: float = 0.05) -> LiveState | None:
+        """The gliding arm, the arm at rest, or ``None`` while MuJoCo runs.
+
+        (During a MuJoCo run the page's teacher streams a replay's steps itself.)
+        """
+        if self._live is not None:
+            return self._live
+        return None if self._busy else self._rest
 
 
 class RealFranka:
