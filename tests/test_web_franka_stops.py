@@ -94,11 +94,20 @@ def _wait_context(manager, waiting=("context",), deadline_s=30.0) -> str:
     return now
 
 
-def _attempt(console, how: str):
-    """Teach up to a replay, trip it by ``how`` at step 300; the seconds to rest, or None."""
+def _controlling_page(console) -> Page:
+    """A page that controls the console, with no stopped context left waiting."""
     page = Page(console)
     if page.welcome["role"] != "controller":  # the previous page's close is still on its way
         page.until(lambda m: m["type"] == "role" and m["role"] == "controller")
+    if console.manager.status()["waiting_for"] == "resume":  # stopped by a closed page: end it
+        page.send({"type": "cancel"})
+        _wait_context(console.manager)
+    return page
+
+
+def _attempt(console, how: str):
+    """Teach up to a replay, trip it by ``how`` at step 300; the seconds to rest, or None."""
+    page = _controlling_page(console)
     times: dict[str, float] = {}
 
     def event():
@@ -140,7 +149,7 @@ def _attempt(console, how: str):
         page.seen.clear()
         page.send({"type": "recover"})
         page.safety(stopped=None)
-    if waiting == "resume":  # end the stopped context: the next attempt starts afresh
+    if waiting == "resume" and how != "disconnect":  # end the stopped context
         page.send({"type": "cancel"})
         _wait_context(console.manager)
     page.close()  # (again, after a disconnect): the next attempt's page takes control
