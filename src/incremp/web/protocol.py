@@ -35,7 +35,8 @@ A robot console (``incremp teach franka`` / ``fr3-sim``) also takes:
 ``{"type": "stop"}``    stop the robot now, in any phase (from any browser, viewers included);
                         latched until ``recover``.
 ``{"type": "confirm"}`` move: run the plan shown (the robot waits for it before every track).
-``{"type": "cancel"}``  do not run the plan shown: the context ends, nothing moved.
+``{"type": "cancel"}``  do not run the plan shown: the context ends, nothing moved (also: end
+                        a context that waits after a stopped motion).
 ``{"type": "recover"}`` clear the stop and the robot's error state (franky's error recovery).
 ``{"type": "move_to_start"}``
                         move the arm slowly to the plan's (or the skill's) start.
