@@ -80,6 +80,22 @@ def simulator(code: str = CLI):
         sim.stop()
 
 
+def require_franky_sim():
+    """Skip the calling test module unless franky-control >= 2.0 and franky-sim are installed.
+
+    Call it at the top of a module, before importing this helper's franky users; returns
+    the ``franky`` module.
+    """
+    franky = pytest.importorskip(
+        "franky", reason="franky-control is not installed (pip install 'incremp[franka]')")
+    if not hasattr(franky, "JointImpedanceTrackingMotion"):
+        pytest.skip("the installed 'franky' is not franky-control >= 2.0",
+                    allow_module_level=True)
+    pytest.importorskip("franky_sim",
+                        reason="franky-sim is not installed (pip install franky-sim)")
+    return franky
+
+
 def minimum_jerk(start, goal, duration, dt=0.001):
     """A minimum-jerk trajectory at the Franka's 1 ms control period."""
     return _minimum_jerk(start, goal, duration, dt)

@@ -20,12 +20,9 @@ import threading
 import numpy as np
 import pytest
 
-franky = pytest.importorskip(
-    "franky", reason="franky-control is not installed (pip install 'incremp[franka]')"
-)
-if not hasattr(franky, "JointImpedanceTrackingMotion"):
-    pytest.skip("the installed 'franky' is not franky-control >= 2.0", allow_module_level=True)
-pytest.importorskip("franky_sim", reason="franky-sim is not installed (pip install franky-sim)")
+from franka_sim_helpers import require_franky_sim  # skips without franky-control, franky-sim
+
+franky = require_franky_sim()
 pytestmark = pytest.mark.timeout(240)  # a hung control loop fails the test instead of CI
 
 from franka_sim_helpers import (  # noqa: E402

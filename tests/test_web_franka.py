@@ -103,6 +103,17 @@ def start_of(page: Client) -> np.ndarray:
     return np.array(page.welcome["scene"]["rest"][-1])
 
 
+def plan_shown(console, offset=(0.0, 0.05, 0.0)) -> tuple[Page, np.ndarray]:
+    """A page holding the deadman, a target ``offset`` from the hand, its plan waiting."""
+    page = Page(console)
+    target = start_of(page) + np.asarray(offset)
+    page.hold()
+    page.safety(deadman=True)
+    page.send({"type": "run", "context": target.tolist()})
+    page.until_status(waiting_for="confirm")
+    return page, target
+
+
 def test_the_new_messages_parse_and_bad_ones_say_what_is_expected():
     assert parse_message('{"type": "deadman", "down": true}', n_context=3).down is True
     for kind in ("heartbeat", "stop", "confirm", "cancel", "recover", "move_to_start"):
@@ -163,12 +174,7 @@ def test_fr3_sim_teaches_a_context_with_the_plan_confirmed_and_the_deadman_held(
 def test_stop_latches_until_recover_and_a_stopped_context_waits_to_be_resumed_or_ended(
         console, caplog):
     caplog.set_level(logging.WARNING, logger="incremp.web.manager")
-    page = Page(console)
-    target = start_of(page) + [0.0, 0.05, 0.0]
-    page.hold()
-    page.safety(deadman=True)
-    page.send({"type": "run", "context": target.tolist()})
-    page.until_status(waiting_for="confirm")
+    page, target = plan_shown(console)
     page.send({"type": "stop"})  # Stop while the plan waits: nothing moved, the context waits
     status = page.until_status(waiting_for="resume")
     assert status["context"] == pytest.approx(target.tolist(), abs=1e-4)
@@ -281,12 +287,7 @@ def _accept_one_demonstration(page, store, indices) -> None:
 
 @pytest.mark.parametrize("how", ["release", "disconnect"])
 def test_a_released_deadman_or_a_closed_page_stops_a_replay(console, how):
-    page = Page(console)
-    target = start_of(page) + [0.0, 0.05, 0.0]
-    page.hold()
-    page.safety(deadman=True)
-    page.send({"type": "run", "context": target.tolist()})
-    page.until_status(waiting_for="confirm")
+    page, target = plan_shown(console)
     page.send({"type": "confirm"})
     page.until_status(waiting_for="decision", timeout=30)
     page.send({"type": "run"})

@@ -168,7 +168,23 @@ class _StoppableTeacher:
         return self.teacher.disturbance(observation)
 
 
-class SimulatedFR3:
+class _Driver:
+    """What the console reads of either robot behind it (:attr:`robot`: the one it drives)."""
+
+    robot: Any
+
+    @property
+    def dt(self) -> float:
+        """Sample time of trajectories and profiles (s)."""
+        return self.robot.dt
+
+    @property
+    def position_limits(self) -> NDArray[np.float64] | None:
+        """The robot's joint limits (the Franka's with its margin), if it states them."""
+        return getattr(self.robot, "position_limits", None)
+
+
+class SimulatedFR3(_Driver):
     """The simulated FR3 behind the console's robot calls (``teach fr3-sim``).
 
     The arm stays where its last motion left it (the end of a track or replay, where a stop
@@ -196,16 +212,6 @@ class SimulatedFR3:
         self._live: LiveState | None = None  # while the arm glides
         self._busy = False  # while MuJoCo runs a track or replay (the page's teacher streams)
         self._rest = self._at(robot.initial_positions)
-
-    @property
-    def dt(self) -> float:
-        """Sample time of trajectories and profiles (s)."""
-        return self.robot.dt
-
-    @property
-    def position_limits(self) -> NDArray[np.float64] | None:
-        """The simulated FR3's joint limits, if the robot states them."""
-        return getattr(self.robot, "position_limits", None)
 
     @property
     def q(self) -> NDArray[np.float64]:
@@ -299,7 +305,7 @@ class SimulatedFR3:
         return None if self._busy else self._rest
 
 
-class RealFranka:
+class RealFranka(_Driver):
     """A :class:`FrankaRobot` behind the console's robot calls (``teach franka``).
 
     Args:
@@ -310,16 +316,6 @@ class RealFranka:
 
     def __init__(self, robot: FrankaRobot, push: Teacher | None = None):
         self.robot, self.push = robot, push
-
-    @property
-    def dt(self) -> float:
-        """Sample time of trajectories and profiles (s)."""
-        return self.robot.dt
-
-    @property
-    def position_limits(self) -> NDArray[np.float64] | None:
-        """The Franka's joint limits (margin included), if the adapter states them."""
-        return getattr(self.robot, "position_limits", None)
 
     def track(self, tau: Trajectory) -> Execution:
         """:meth:`FrankaRobot.track`."""
