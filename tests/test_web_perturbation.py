@@ -113,6 +113,34 @@ def test_the_tube_is_two_sigma_of_the_end_effector_under_small_joint_noise():
         assert radii[k] == pytest.approx(2 * np.sqrt(widest), rel=0.1), k
 
 
+@pytest.mark.parametrize("context", [None, np.array([1.2, 2.5])])
+def test_the_tube_from_per_step_blocks_equals_the_tube_from_the_full_covariance(context):
+    """bands() takes each step's covariance alone (eq. 9 / 17's diagonal blocks), not the
+    full (n_steps n_dims)^2 matrix: the same radii, to rounding."""
+    from incremp.web.arm import ArmScene, step_covariances
+    from incremp.web.drawing import prior_distribution
+
+    scene = ArmScene()
+    model = scene.make_model()
+    rng = np.random.default_rng(3)
+    for _ in range(3):  # a few demonstrations: a posterior with correlations across joints
+        c = rng.uniform([1.0, 1.0], [2.0, 3.0])
+        w = rng.normal(size=model.promp.n_weights) * 0.05
+        model.partial_fit_weights(w, c)
+    dist = (prior_distribution(model, scene.n_steps) if context is None
+            else model.predict(context, n_steps=scene.n_steps))
+    full = np.asarray(dist.cov())
+    n, nd = dist.mean.shape
+    blocks = step_covariances(dist, model.promp.basis_matrix(scene.n_steps))
+    np.testing.assert_allclose(blocks, full.reshape(n, nd, n, nd)[np.arange(n), :,
+                                                                  np.arange(n), :],
+                               rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(scene.tube_radii_of_blocks(dist.mean, blocks),
+                               scene.tube_radii(dist.mean, full), rtol=1e-9, atol=1e-13)
+    assert scene.bands(model, context)["tube"] == pytest.approx(
+        [round(float(r), 4) for r in scene.tube_radii(dist.mean, full)], abs=1e-4)
+
+
 def test_the_app_hands_the_pages_grab_point_to_the_teacher(tmp_path):
     from starlette.testclient import TestClient
 

@@ -214,7 +214,8 @@ class ArmScene:
         else:
             dist = model.predict(context, n_steps=self.n_steps)
         out = {"ee": rounded(self.ee_path(dist.mean)),
-               "tube": rounded(self.tube_radii(dist.mean, dist.cov()))}
+               "tube": rounded(self.tube_radii_of_blocks(dist.mean, step_covariances(
+                   dist, model.promp.basis_matrix(self.n_steps))))}
         if context is not None:
             out["ball"] = rounded(self.ball(context))
         return out
@@ -234,6 +235,12 @@ class ArmScene:
         mean = np.atleast_2d(mean)
         n, nd = mean.shape
         blocks = np.asarray(cov).reshape(n, nd, n, nd)
+        return self.tube_radii_of_blocks(mean, blocks[np.arange(n), :, np.arange(n), :])
+
+    def tube_radii_of_blocks(self, mean, blocks) -> NDArray[np.float64]:
+        """:meth:`tube_radii` from the ``(n_steps, n_dims, n_dims)`` per-step covariances."""
+        mean = np.atleast_2d(mean)
+        n = mean.shape[0]
         m = self._model
         jac = np.zeros((3, m.nv))
         out = np.empty(n)
@@ -242,9 +249,26 @@ class ArmScene:
             mujoco.mj_comPos(m, d)
             mujoco.mj_jacSite(m, d, jac, None, self._site)
             j = jac[:, self._dofadr]
-            s_ee = j @ blocks[k, :, k, :] @ j.T
+            s_ee = j @ blocks[k] @ j.T
             out[k] = 2.0 * np.sqrt(max(0.0, float(np.linalg.eigvalsh(s_ee)[-1])))
         return out
+
+
+def step_covariances(dist, psi) -> NDArray[np.float64]:
+    """The diagonal blocks of eq. 9 / 17's covariance: ``(n_steps, n_dims, n_dims)``.
+
+    ``Sigma_t = sigma^2 I + Psi_t Sigma_w Psi_t^T`` for each step ``t`` alone, with ``psi`` the
+    ``(n_steps, N)`` basis matrix, without forming the full ``(n_steps n_dims)^2`` matrix of
+    ``dist.cov()``: for 301 steps of 7 joints that is a 2107 x 2107 product which took
+    220-530 ms of both cores at every context start, and starved the console's other threads
+    (the heartbeat's, the event loop) under load.
+    """
+    nd = dist.n_dims
+    n = psi.shape[1]
+    w = np.asarray(dist.weight_cov).reshape(nd, n, nd, n)
+    blocks = np.einsum("tn,dnem,tm->tde", psi, w, psi, optimize=True)
+    blocks += dist.noise_var * np.eye(nd)
+    return blocks
 
 
 def _has(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> bool:
