@@ -782,6 +782,28 @@ def test_a_robot_busy_with_another_client_times_out(world):
     assert robot.connected and world.connects == 2
 
 
+def test_two_threads_connecting_at_once_open_one_connection(world):
+    """The console's state reader and the teaching thread may both reach the robot first;
+    it serves one client, so a second connection would wait for the first and time out."""
+    world.hang = 0.3  # the robot takes a while to answer
+    robot = make_robot(connect_timeout=2.0)
+    errors: list[BaseException] = []
+
+    def connect():
+        try:
+            robot.connect()
+        except BaseException as e:  # noqa: BLE001 (reported below)
+            errors.append(e)
+
+    threads = [threading.Thread(target=connect) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(5.0)
+    assert errors == [] and robot.connected
+    assert world.connects == 1
+
+
 def test_reflex_state_before_a_motion_refuses_it(world):
     world.mode, world.errors = "Reflex", ["cartesian_reflex"]
     robot = make_robot()

@@ -788,6 +788,7 @@ class FrankaRobot:
         self.cutoff_frequency = float(cutoff_frequency)
         self._franky: ModuleType | None = None
         self._robot: Any = None
+        self._connecting = threading.Lock()
         self._runs: dict[int, _TrackedRun] = {}
         self._last_start: NDArray[np.float64] | None = None
         self.last_recording: Recording | None = None
@@ -823,6 +824,12 @@ class FrankaRobot:
         """
         if self._robot is not None:
             return self
+        with self._connecting:  # one connection: the robot serves a single client, so a second
+            if self._robot is None:  # attempt (another thread's, e.g. the page's state reader)
+                self._open()  # would wait for the first and time out
+        return self
+
+    def _open(self) -> None:
         franky = self._franky or import_franky()
         self._franky = franky
         config = franky.RealtimeConfig.Enforce if self.realtime else franky.RealtimeConfig.Ignore
@@ -864,7 +871,6 @@ class FrankaRobot:
                 "enabled in Desk"
             ) from e
         self._robot = result["robot"]
-        return self
 
     def close(self) -> None:
         """Drop the connection (a later motion reconnects)."""
