@@ -125,7 +125,7 @@ class _Discarded(Exception):
     """The person discarded the context being taught (raised from the decision wait)."""
 
 
-class PlanCancelled(MotionStopped):
+class _PlanCancelled(MotionStopped):
     """The person cancelled the plan shown (Cancel): the context ends, nothing moved."""
 
 
@@ -539,9 +539,9 @@ class TeachingManager:
 
     def _after_failure(self, context, exc: Exception) -> ResumePoint | _Restart | None:
         """Why teaching ``context`` stopped, told; where it goes on (``None``: it ended)."""
-        what = f"{type(exc).__name__}: {exc}"
+        what = f"{type(exc).__name__.lstrip('_')}: {exc}"  # (a private class by its name)
         expected = isinstance(exc, (SafetyError, RobotError))
-        pausable = expected and not isinstance(exc, PlanCancelled) and self._robot_console
+        pausable = expected and not isinstance(exc, _PlanCancelled) and self._robot_console
         if expected:  # a stop, a deadman release, a limit or a robot fault: not a bug
             log.warning("teaching context %s %s: %s", context,
                         "interrupted" if pausable else "ended", what)
@@ -737,7 +737,7 @@ class TeachingManager:
             if kind == "discard":
                 raise _Discarded
             if kind == "cancel":
-                raise PlanCancelled("the plan was cancelled on the page; nothing moved",
+                raise _PlanCancelled("the plan was cancelled on the page; nothing moved",
                                  limit="stop signal", step=0)
             if kind == "stop":  # Stop pressed while the plan waited (the app hands it on)
                 raise MotionStopped("Stop was pressed while the plan waited; nothing moved",
