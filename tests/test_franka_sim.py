@@ -20,12 +20,9 @@ import threading
 import numpy as np
 import pytest
 
-franky = pytest.importorskip(
-    "franky", reason="franky-control is not installed (pip install 'incremp[franka]')"
-)
-if not hasattr(franky, "JointImpedanceTrackingMotion"):
-    pytest.skip("the installed 'franky' is not franky-control >= 2.0", allow_module_level=True)
-pytest.importorskip("franky_sim", reason="franky-sim is not installed (pip install franky-sim)")
+from franka_sim_helpers import require_franky_sim  # skips without franky-control, franky-sim
+
+franky = require_franky_sim()
 pytestmark = pytest.mark.timeout(240)  # a hung control loop fails the test instead of CI
 
 from franka_sim_helpers import (  # noqa: E402
@@ -37,6 +34,7 @@ from franka_sim_helpers import (  # noqa: E402
     connector,
     minimum_jerk,
     sim_limits,
+    simulator,
     wait_at_rest,
 )
 from incremp.errors import (  # noqa: E402
@@ -56,9 +54,8 @@ DURATION = 1.0
 
 @pytest.fixture(scope="module")
 def sim():
-    s = Sim(HALF_SPEED)
-    yield s
-    s.stop()
+    with simulator(HALF_SPEED) as s:  # it and this process at a raised priority
+        yield s
 
 
 @pytest.fixture(scope="module")

@@ -16,15 +16,12 @@ import gc
 import numpy as np
 import pytest
 
-franky = pytest.importorskip(
-    "franky", reason="franky-control is not installed (pip install 'incremp[franka]')"
-)
-if not hasattr(franky, "JointImpedanceTrackingMotion"):
-    pytest.skip("the installed 'franky' is not franky-control >= 2.0", allow_module_level=True)
-pytest.importorskip("franky_sim", reason="franky-sim is not installed (pip install franky-sim)")
+from franka_sim_helpers import require_franky_sim  # skips without franky-control, franky-sim
+
+franky = require_franky_sim()
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
-from franka_sim_helpers import HALF_SPEED, SETTLE_STIFFNESS, Once, Sim, sim_limits  # noqa: E402
+from franka_sim_helpers import HALF_SPEED, SETTLE_STIFFNESS, Once, sim_limits, simulator  # noqa: E402
 from incremp.store import open_store  # noqa: E402
 from incremp.web.app import create_app  # noqa: E402
 from incremp.web.franka_scene import FrankaScene  # noqa: E402
@@ -58,9 +55,8 @@ class UpwardPush:
 
 @pytest.fixture(scope="module")
 def sim():
-    s = Sim(HALF_SPEED)
-    yield s
-    s.stop()
+    with simulator(HALF_SPEED) as s:  # it and this process at a raised priority
+        yield s
 
 
 @pytest.fixture(autouse=True)

@@ -47,6 +47,8 @@ See ``docs/robots.md`` for the measured tracking and replay accuracy.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import importlib
 import threading
 import time
@@ -361,19 +363,25 @@ class _Buffers:
         self.fext = np.zeros((size, 3))
         self.push = np.zeros((size, 3))
         self.seen = np.zeros(size, dtype=bool)
+        #: the latest movement step the control loop reached (-1: none yet)
+        self.reached = -1
 
     def recording(self, kind: str) -> Recording | None:
         """The movement's cycles with missed ones filled in; None if fewer than 2 were seen.
 
-        Measured signals of a missed cycle are interpolated linearly. The applied torque of
+        Measured signals of a missed cycle are interpolated linearly (from the cycle after the
+        movement, too, which only reports the last applied torque). The applied torque of
         cycle ``i`` is the robot's ``tau_J_d`` in cycle ``i + 1``; where that state was missed
-        the robot kept the previous torque, so it is held.
+        the robot kept the previous torque, so it is held. A movement whose control loop went
+        past its last cycle (:attr:`reached`) is complete even if that cycle's state was
+        missed (without a real-time kernel any cycle may be): it is not cut short.
         """
         n = self.n
         idx = np.flatnonzero(self.seen[:n])
         if idx.size < 2:
             return None
-        m = int(idx[-1]) + 1
+        m = n if self.reached >= n - 1 else int(idx[-1]) + 1
+        idx = np.flatnonzero(self.seen[:m + 1])  # the cycle after the movement, if seen
         steps = np.arange(m)
         missing = ~self.seen[:m]
         arrays = []
@@ -465,9 +473,15 @@ class _Controller:
         q0 = q_a[0] if self.n_a else plan.start
         motion.set_reference(franky.JointReference(q=q0, dq=np.zeros(N_JOINTS)))
         motion.register_callback(self)
+        finish = self.stop_motion()  # the end of the movement: it ran to its last cycle
+        finish.register_callback(self._finished)
         motion.add_reaction(franky.Reaction(
-            franky.Measure.REL_TIME > self.end + 0.5 * CONTROL_PERIOD, self.stop_motion()))
+            franky.Measure.REL_TIME > self.end + 0.5 * CONTROL_PERIOD, finish))
         self.motion = motion
+
+    def _finished(self, state, time_step, rel_time, abs_time, command) -> None:
+        """The closing stop motion's cycles: the movement was complete (cycles may be missed)."""
+        self.buf.reached = self.n
 
     def stop_motion(self):
         """End a torque motion gracefully (franky's TorqueStopMotion, a short ramp)."""
@@ -499,6 +513,7 @@ class _Controller:
                     f"(more than {MAX_CYCLE_GAP * 1000:.0f} ms), with nothing checked meanwhile",
                     limit="control gap", step=max(i, 0), excess=gap - MAX_CYCLE_GAP,
                 )
+            self.buf.reached = max(self.buf.reached, i)
             if 0 <= i <= self.n:  # cycle n only reports the torque applied in cycle n - 1
                 self._record(i, state, q, dq, ee, fext, command)  # kept even if a check trips
             self._check(i, state, q, dq, ee, fext, np.asarray(command.tau_J, dtype=float))
@@ -597,6 +612,48 @@ class _Controller:
         zeros = np.zeros(N_JOINTS)
         self.motion.set_gains(franky.JointImpedanceGains(zeros, self.brake_damping))
         self.motion.set_reference(franky.JointReference(q=q, dq=zeros))
+
+
+def approach_path(q_now: ArrayLike, start: ArrayLike, limits: SafetyLimits, speed: float,
+                  dt: float, tolerance: float = 0.0
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A minimum-jerk path (positions, velocities every ``dt``) from ``q_now`` to ``start``.
+
+    At ``speed`` times the velocity and acceleration limits: its duration ``T`` keeps the peak
+    velocity ``1.875 d / T`` and the peak acceleration ``5.774 d / T^2`` of every joint (``d``
+    its distance) within them, and is at least 0.2 s. Empty if no joint is further than
+    ``tolerance``. The Franka's approach and Move to start, and the simulated FR3's.
+    """
+    q_now, start = np.asarray(q_now, dtype=float), np.asarray(start, dtype=float)
+    n = q_now.shape[0]
+    d = np.abs(start - q_now)
+    if float(np.max(d)) <= tolerance:
+        return np.empty((0, n)), np.empty((0, n))
+    v = (limits.velocity if limits.velocity is not None else np.full(n, 1.0)) * speed
+    a = (limits.acceleration if limits.acceleration is not None else np.full(n, 5.0)) * speed
+    duration = max(0.2, float(np.max(1.875 * d / v)), float(np.max(np.sqrt(5.774 * d / a))))
+    q = minimum_jerk(q_now, start, duration, dt).positions
+    return q, np.gradient(q, dt, axis=0)
+
+
+@contextlib.contextmanager
+def no_collection_pauses():
+    """Python's cyclic garbage collector stays off while the block runs (a motion).
+
+    The 1 kHz control callback runs in Python: a full collection holds the interpreter for
+    as long as it takes to traverse every object (30-80 ms in a console process of ~100k
+    objects on an idle 2-core machine, 100-1000 ms at a load of 8), during which no cycle is
+    answered (a real Franka stops on a missed command deadline) and no heartbeat is read. The
+    callback's own objects are freed by reference counting; cyclic garbage waits until the
+    motion ends. Nested uses and a collector already off are left as they were.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _multiple_of_period(dt: float, what: str) -> int:
@@ -731,6 +788,7 @@ class FrankaRobot:
         self.cutoff_frequency = float(cutoff_frequency)
         self._franky: ModuleType | None = None
         self._robot: Any = None
+        self._connecting = threading.Lock()
         self._runs: dict[int, _TrackedRun] = {}
         self._last_start: NDArray[np.float64] | None = None
         self.last_recording: Recording | None = None
@@ -766,6 +824,12 @@ class FrankaRobot:
         """
         if self._robot is not None:
             return self
+        with self._connecting:  # one connection: the robot serves a single client, so a second
+            if self._robot is None:  # attempt (another thread's, e.g. the page's state reader)
+                self._open()  # would wait for the first and time out
+        return self
+
+    def _open(self) -> None:
         franky = self._franky or import_franky()
         self._franky = franky
         config = franky.RealtimeConfig.Enforce if self.realtime else franky.RealtimeConfig.Ignore
@@ -807,7 +871,6 @@ class FrankaRobot:
                 "enabled in Desk"
             ) from e
         self._robot = result["robot"]
-        return self
 
     def close(self) -> None:
         """Drop the connection (a later motion reconnects)."""
@@ -1119,15 +1182,8 @@ class FrankaRobot:
         Its duration ``T`` keeps the peak velocity ``1.875 d / T`` and the peak acceleration
         ``5.774 d / T^2`` of every joint (``d`` its distance) within the scaled limits.
         """
-        d = np.abs(start - q_now)
-        if float(np.max(d)) <= self.start_tolerance:
-            return np.empty((0, N_JOINTS)), np.empty((0, N_JOINTS))
-        lim = self.limits
-        v = (lim.velocity if lim.velocity is not None else np.full(N_JOINTS, 1.0)) * speed
-        a = (lim.acceleration if lim.acceleration is not None else np.full(N_JOINTS, 5.0)) * speed
-        duration = max(0.2, float(np.max(1.875 * d / v)), float(np.max(np.sqrt(5.774 * d / a))))
-        q = minimum_jerk(q_now, start, duration, CONTROL_PERIOD).positions
-        return q, np.gradient(q, CONTROL_PERIOD, axis=0)
+        return approach_path(q_now, start, self.limits, speed, CONTROL_PERIOD,
+                             self.start_tolerance)
 
     def _translate(self, e: BaseException, doing: str, partial: Execution | None) -> RobotError:
         """A franky exception as a RobotError subclass (the connection is dropped if lost)."""
@@ -1185,29 +1241,34 @@ class FrankaRobot:
         """Run the motion, stopping the robot when the callback trips; returns a franky error."""
         robot = self._robot
         deadline = time.monotonic() + ctrl.end + self.motion_timeout
-        stopping = False
         try:
-            # libfranka low-pass filters the commanded torques (franky's default 100 Hz); the
-            # robot reports the filtered torque it applied (tau_J_d), which is what is recorded,
-            # so a replay sends those unfiltered (1000 Hz = libfranka's "no filter")
-            robot.move(ctrl.motion, asynchronous=True,
-                       cutoff_frequency=_NO_FILTER if plan.kind == "replay"
-                       else self.cutoff_frequency)
-            while not robot.join_motion(timeout=0.005):
-                late = time.monotonic() > deadline
-                if late and ctrl.error is None and ctrl.tripped is None:
-                    ctrl.error = TimeoutError(
-                        f"the control loop did not finish the {ctrl.end:.3f} s motion within "
-                        f"{self.motion_timeout} s of extra time")
-                if (ctrl.tripped or ctrl.error) and not stopping:
-                    stopping = True
-                    if robot.is_in_control:
-                        robot.move(ctrl.stop_motion(), asynchronous=True)
+            with no_collection_pauses():
+                return self._follow(robot, ctrl, plan, deadline)
         except BaseException as e:  # noqa: BLE001 (KeyboardInterrupt must also stop the arm)
             if not isinstance(e, Exception):
                 self._torque_stop()
                 raise
             return e
+
+    def _follow(self, robot, ctrl: _Controller, plan: _Plan, deadline: float) -> None:
+        """Start the motion and wait for its end; move the stop motion once the callback trips."""
+        stopping = False
+        # libfranka low-pass filters the commanded torques (franky's default 100 Hz); the
+        # robot reports the filtered torque it applied (tau_J_d), which is what is recorded,
+        # so a replay sends those unfiltered (1000 Hz = libfranka's "no filter")
+        robot.move(ctrl.motion, asynchronous=True,
+                   cutoff_frequency=_NO_FILTER if plan.kind == "replay"
+                   else self.cutoff_frequency)
+        while not robot.join_motion(timeout=0.005):
+            late = time.monotonic() > deadline
+            if late and ctrl.error is None and ctrl.tripped is None:
+                ctrl.error = TimeoutError(
+                    f"the control loop did not finish the {ctrl.end:.3f} s motion within "
+                    f"{self.motion_timeout} s of extra time")
+            if (ctrl.tripped or ctrl.error) and not stopping:
+                stopping = True
+                if robot.is_in_control:
+                    robot.move(ctrl.stop_motion(), asynchronous=True)
         return None
 
     def _torque_stop(self) -> None:
