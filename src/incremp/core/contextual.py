@@ -159,8 +159,8 @@ class Conditioning:
     """
 
     __slots__ = (
-        "mu_w",
-        "mu_c",
+        "_mu_w",
+        "_mu_c",
         "_factors",
         "_moments",
         "_dims",
@@ -178,10 +178,10 @@ class Conditioning:
 
     def __init__(self, moments: Moments, n_dims: int, n_basis: int, jitter: float):
         nw = n_dims * n_basis
-        mean = moments.mean
-        self.mu_w, self.mu_c = mean[:nw], mean[nw:]
-        a, scale = moments.scaled_block(nw)  # Sigma_cc / scale as floats (fastest for a few)
-        self._mu_c_f = mu_c = self.mu_c.tolist()
+        self._mu_w = self._mu_c = None  # (arrays on first use)
+        # mu_c and Sigma_cc / scale as floats (fastest for a few numbers)
+        mu_c, a, scale = moments.context_moments(nw)
+        self._mu_c_f = mu_c
         if moments._k0 == 0.0:
             _check_spread(a, scale, mu_c)
         for i, r in enumerate(a):  # the per-coordinate jitter J (as gaussian.jitter_diagonal)
@@ -200,6 +200,22 @@ class Conditioning:
         self._steps: OrderedDict[int, StepTerms] = OrderedDict()
 
     @property
+    def mu_w(self) -> NDArray[np.float64]:
+        """``(n_weights,)`` ``mu_w`` (read-only)."""
+        mu = self._mu_w
+        if mu is None:
+            self._mu_w = mu = self._moments.mean[: self._dims[0] * self._dims[1]]
+        return mu
+
+    @property
+    def mu_c(self) -> NDArray[np.float64]:
+        """``(n_context,)`` ``mu_c`` (read-only)."""
+        mu = self._mu_c
+        if mu is None:
+            self._mu_c = mu = self._moments.mean[self._dims[0] * self._dims[1] :]
+        return mu
+
+    @property
     def rows(self) -> NDArray[np.float64]:
         """``(C, n_weights)`` ``Sigma_cw / scale``: the posterior scatter's rows (read only).
 
@@ -207,7 +223,7 @@ class Conditioning:
         """
         rows = self._rows
         if rows is None:
-            nw = self.mu_w.shape[0]
+            nw = self._dims[0] * self._dims[1]
             rows = self._moments.scaled_rows(nw)[0][:, :nw]
             rows.setflags(write=False)
             self._rows = rows
@@ -265,12 +281,12 @@ class Conditioning:
     @property
     def gain(self) -> NDArray[np.float64]:
         """``(n_weights, C)`` ``K = Sigma_wc (Sigma_cc + J)^-1`` (eq. 12)."""
-        return self._products()[: self.mu_c.shape[0]].T
+        return self._products()[: len(self._mu_c_f)].T
 
     @property
     def explained(self) -> NDArray[np.float64]:
         """``(C, n_weights)`` ``B = L^-1 Sigma_cw``: ``Sigma_w|c = Sigma_ww - B^T B`` (eq. 13)."""
-        c = self.mu_c.shape[0]
+        c = len(self._mu_c_f)
         return self._products()[c : 2 * c]
 
     @property
@@ -396,7 +412,7 @@ class Conditioning:
     @property
     def dim(self) -> int:
         """Dimension of the joint."""
-        return self._moments.mean.shape[0]
+        return self._moments.dim
 
     def _block_variances(self, psi: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(T, D)`` ``psi_t^T Sigma_dd psi_t`` of the diagonal DoF blocks.
@@ -408,7 +424,7 @@ class Conditioning:
         d, n = self._dims
         view = self._moments.scatter_blocks(d, n)
         if view is None:
-            flat = _block_indices(d, n, self._moments.mean.shape[0])
+            flat = _block_indices(d, n, self._moments.dim)
             blocks = self._moments.cov_entries(flat).reshape(d, n, n)
             return np.einsum("dtn,tn->td", np.matmul(psi, blocks), psi)
         var = np.einsum("dtn,tn->td", np.matmul(psi, view[0]), psi)

@@ -175,19 +175,36 @@ class Moments:
     ``(d, d)`` covariance unless asked (:meth:`cov`).
     """
 
-    __slots__ = ("n", "dof", "mean", "_data_mean", "_scatter", "_k0", "_m0", "_s0", "__weakref__")
+    __slots__ = ("n", "dof", "_mean", "_data_mean", "_scatter", "_k0", "_m0", "_s0", "__weakref__")
 
     def __init__(self, rg: RunningGaussian):
         self.n = n = rg._n
         k0 = self._k0 = rg._prior_strength
         self.dof = k0 + max(n - 1.0, 0.0)  # (as RunningGaussian.dof)
-        if k0 > 0.0:
-            self.mean = readonly(rg.mean)
-            self._data_mean = rg._mean.copy()
-        else:
-            self.mean = self._data_mean = readonly(rg._mean.copy())
+        self._data_mean = readonly(rg._mean.copy())
+        # the posterior mean with a prior on first use (a conditioning with kept statistics
+        # needs only its context entries, :meth:`tail_mean`)
+        self._mean = None if k0 > 0.0 else self._data_mean
         self._scatter = rg._scatter
         self._m0, self._s0 = rg._prior_mean, rg._prior_cov
+
+    @property
+    def mean(self) -> NDArray[np.float64]:
+        """``(d,)`` posterior mean (read-only; as :attr:`RunningGaussian.mean` at the snapshot)."""
+        mean = self._mean
+        if mean is None:
+            k0, n = self._k0, self.n
+            mean = np.multiply(self._m0, k0)
+            if n > 0.0:
+                mean += n * self._data_mean
+            mean /= k0 + n
+            self._mean = mean = readonly(mean)
+        return mean
+
+    @property
+    def dim(self) -> int:
+        """Dimension ``d``."""
+        return self._scatter.shape[0]
 
     @property
     def has_prior(self) -> bool:
@@ -234,29 +251,36 @@ class Moments:
             return self._scatter[start:], 1.0 / self.dof
         return self._posterior_rows(start, self._scatter.shape[0]), 1.0 / self.dof
 
-    def scaled_block(self, start: int) -> tuple[list[list[float]], float]:
-        """``(rows, scale)`` of the trailing block ``[start:, start:]``, like :meth:`scaled_rows`.
+    def context_moments(self, start: int) -> tuple[list[float], list[list[float]], float]:
+        """``(mean, rows, scale)`` of the trailing block ``start:`` as Python floats.
 
-        As rows of Python floats (a few numbers: the context block of conditioning), computed
-        from the ``(d - start)^2`` entries only.
+        ``mean`` equals ``self.mean[start:]`` and ``rows * scale`` the covariance block
+        ``[start:, start:]`` (``rows`` the posterior scatter's, as :meth:`scaled_rows`), from
+        the ``(d - start)^2`` entries only: the few numbers of the context block of
+        conditioning, without forming the posterior mean's other entries.
         """
-        dof = self.dof
-        if dof <= 0.0:
-            d = self._scatter.shape[0] - start
-            return [[0.0] * d for _ in range(d)], 1.0
+        dof, k0, n = self.dof, self._k0, self.n
+        x = self._data_mean[start:].tolist()
+        if dof <= 0.0:  # (no prior: one sample at most)
+            return x, [[0.0] * len(x) for _ in x], 1.0
         block = self._scatter[start:, start:].tolist()
-        k0 = self._k0
         if k0 == 0.0:
-            return block, 1.0 / dof
-        n = self.n
-        beta = k0 * n / (k0 + n) if n > 0.0 else 0.0
-        dc = (self._data_mean[start:] - self._m0[start:]).tolist()
+            return x, block, 1.0 / dof
+        m0 = self._m0[start:].tolist()
+        t = k0 + n
+        if n > 0.0:  # (the same operations as `mean`, so the same floats)
+            mean = [(m * k0 + n * xi) / t for m, xi in zip(m0, x, strict=True)]
+            beta = k0 * n / t
+        else:
+            mean = [m * k0 / t for m in m0]
+            beta = 0.0
+        dc = [xi - m for xi, m in zip(x, m0, strict=True)]
         s0 = self._s0[start:, start:].tolist()
         for i, row in enumerate(block):  # k0 S0 + S + beta (xbar - m0)(xbar - m0)^T, as cov_rows
             bi = beta * dc[i]
             for j in range(len(row)):
                 row[j] = k0 * s0[i][j] + row[j] + bi * dc[j]
-        return block, 1.0 / dof
+        return mean, block, 1.0 / dof
 
     def cov(self) -> NDArray[np.float64]:
         """The whole ``(d, d)`` covariance (a new array)."""
