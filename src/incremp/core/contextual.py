@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import blas
 
 from incremp.core import modelfile, small
 from incremp.core.gaussian import Gaussian, readonly, symmetrize
@@ -809,23 +810,40 @@ class ContextualProMP:
         nw, nc = self.n_weights, self.n_context
         delta = x - (rg.mean if k0 > 0.0 else rg._mean)
         rg.update(x, checked=True)
-        rt, quad = k[3], k[4]  # rt = R^T, (C + 1, T D)
-        p = self.promp.basis_matrix(k[2]) @ delta[:nw].reshape(self.n_dims, self.n_basis).T
         a = kn / (kn + 1.0)
         coef = np.empty(nc + 1)  # [a delta_c; 1 / (k + 1)]
         np.multiply(delta[nw:], a, out=coef[:nc])
         coef[nc] = 1.0 / (kn + 1.0)
-        if lam != 1.0:
-            rt = rt * np.array([lam] * nc + [1.0])[:, None]
-        # new arrays, then a new list: a prediction running meanwhile keeps a consistent state
-        rt = rt + np.multiply.outer(coef, p.reshape(-1))
+        self._kept = self._kept_step(k, delta, coef, a, lam, 1.0)
+
+    def _kept_step(self, k: list, delta, coef, a: float, before: float, after: float) -> list:
+        """The kept ``[R^T, quad]`` after one rank-1 step, as a new list (for the new version).
+
+        ``R^T <- after_wc (before_wc R^T + coef p^T)``, ``V <- after (before V + a p^2)``, the
+        products ``r_i r_j`` anew; ``p = Psi delta_w`` (time-major) and ``before`` / ``after``
+        scale the ``wc`` rows and ``V`` only (forgetting). New arrays: a prediction running
+        meanwhile keeps a consistent state.
+        """
+        nc = self.n_context
+        right = np.ascontiguousarray(delta[: self.n_weights].reshape(self.n_dims, -1).T)
+        p = (self.promp.basis_matrix(k[2]) @ right).reshape(-1)  # (T D,), time-major
+        rt = k[3]
+        if before != 1.0:
+            rt = rt * np.array([before] * nc + [1.0])[:, None]
+        # one serial BLAS call (m n k = T D (C + 1), below OpenBLAS's threading threshold)
+        rt = blas.dgemm(1.0, p[:, None], coef[None, :], beta=1.0, c=rt.T).T
+        if after != 1.0:
+            rt[:nc] *= after
         rt.setflags(write=False)
+        quad = k[4]
         if quad is not None:
-            v = quad[0] * lam if lam != 1.0 else quad[0]
             p *= p
             p *= a
-            quad = _quad_rows(np.add(v, p.reshape(-1)), rt)
-        self._kept = [rg, rg._version, k[2], rt, quad]
+            v = np.add(quad[0] * before if before != 1.0 else quad[0], p, out=p)
+            if after != 1.0:
+                v *= after
+            quad = _quad_rows(v, rt)
+        return [self._rg, self._rg._version, k[2], rt, quad]
 
     def _kept_rows(self, cond: Conditioning, n_steps: int) -> NDArray[np.float64] | None:
         """The kept ``R^T`` at ``n_steps`` for :meth:`Conditioning.for_steps`, or None.
@@ -944,24 +962,11 @@ class ContextualProMP:
             return
         nw, nc = self.n_weights, self.n_context
         delta = x - mu
-        p = self.promp.basis_matrix(k[2]) @ delta[:nw].reshape(self.n_dims, self.n_basis).T
         b = kn / (kn - 1.0)
         coef = np.empty(nc + 1)  # -[b delta_c; 1 / (k - 1)]
         np.multiply(delta[nw:], -b, out=coef[:nc])
         coef[nc] = -1.0 / (kn - 1.0)
-        rt = k[3] + np.multiply.outer(coef, p.reshape(-1))
-        if lam != 1.0:
-            rt[:nc] /= lam
-        rt.setflags(write=False)
-        quad = k[4]
-        if quad is not None:
-            p *= p
-            p *= b
-            v = np.subtract(quad[0], p.reshape(-1))
-            if lam != 1.0:
-                v /= lam
-            quad = _quad_rows(v, rt)
-        self._kept = [rg, rg._version, k[2], rt, quad]
+        self._kept = self._kept_step(k, delta, coef, -b, 1.0, 1.0 / lam)
 
     def reset(self) -> ContextualProMP:
         """Forget every demonstration (the prior stays). Returns self."""
