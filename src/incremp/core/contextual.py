@@ -171,7 +171,6 @@ class Conditioning:
         "_scale",
         "_rows",
         "_ainv",
-        "_whiten",
         "_both",
         "_mu_c_f",
         "version",
@@ -197,7 +196,7 @@ class Conditioning:
         self.version = -1  # the accumulator's version it was built from (set by the model)
         self._moments = moments
         self._dims = (n_dims, n_basis)
-        self._rows = self._whiten = self._both = self._cov = self._tri = None
+        self._rows = self._both = self._cov = self._tri = None
         self._steps: OrderedDict[int, StepTerms] = OrderedDict()
 
     @property
@@ -230,21 +229,17 @@ class Conditioning:
             self._rows = rows
         return rows
 
-    @property
-    def whiten_t(self) -> NDArray[np.float64]:
-        """``(C, C)`` ``L^-T``: ``(c - mu_c) @ whiten_t`` is the whitened ``L^-1 (c - mu_c)``."""
-        w = self._whiten
-        if w is None:
-            _, inv, root = self._factors
-            c = len(inv)
-            self._whiten = w = readonly(
-                np.array([[inv[j][i] / root for j in range(c)] for i in range(c)]).reshape(c, c)
-            )
-        return w
-
     def solve(self, dc: list[float]) -> list[float]:
         """``A_s^-1 dc`` for ``dc = c - mu_c`` as floats (``A_s = (Sigma_cc + J) / scale``)."""
         return small.matvec(self._ainv, dc)
+
+    def solve_rows(self, dc: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``A_s^-1 dc`` for every row of ``dc`` (``(..., C)``; ``A_s^-1`` is symmetric)."""
+        return dc @ np.array(self._ainv)
+
+    def novelty_sq(self, dc: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Squared novelties ``dc^T (Sigma_cc + J)^-1 dc`` from ``dc`` and ``y = A_s^-1 dc``."""
+        return np.maximum(np.einsum("...c,...c->...", dc, y) / self._scale, 0.0)
 
     def quad_weights(self) -> list[float]:
         """``scale [1, -A_s^-1_ii, -2 A_s^-1_ij (i < j), ...]``: weights of the quadratic rows.
@@ -1097,11 +1092,10 @@ class ContextualProMP:
         shape = (b, n_steps, d)
         c1 = np.empty((b, nc + 1))
         dc = c - cond.mu_c
-        np.matmul(dc, np.array(cond._ainv), out=c1[:, :nc])  # (A_s^-1 symmetric)
+        c1[:, :nc] = cond.solve_rows(dc)
         c1[:, nc] = 1.0
         if b:
-            far = float(np.einsum("bc,bc->b", dc, c1[:, :nc]).max()) / cond._scale
-            _warn_if_far(math.sqrt(max(far, 0.0)))
+            _warn_if_far(math.sqrt(float(cond.novelty_sq(dc, c1[:, :nc]).max())))
         if out is None:
             mean = (c1 @ rows).reshape(shape)
             mean.setflags(write=False)
@@ -1120,8 +1114,8 @@ class ContextualProMP:
         evidence: bool,
     ) -> tuple[TrajectoryDistribution, NDArray[np.float64] | float | None]:
         """``p(tau | c, via points)`` and ``log p(via points | c)`` (O(m d^2), no eigh)."""
-        z = (c - cond.mu_c) @ cond.whiten_t
-        _warn_if_far(math.sqrt(float(np.max(np.sum(z * z, axis=-1)))))
+        dc = c - cond.mu_c
+        _warn_if_far(math.sqrt(float(np.max(cond.novelty_sq(dc, cond.solve_rows(dc))))))
         obs = via_point_blocks(self.promp.basis, self.n_dims, list(via_points))
         wm, wc_fn, log_ev = observe_blocks(
             cond.weight_mean(c), cond.cond_cov(), obs, evidence=evidence
@@ -1181,8 +1175,8 @@ class ContextualProMP:
         """
         c = self._context(context, batch=True)
         cond = self.conditioning()
-        r = cond.chol_inv @ (c - cond.mu_c).T
-        d = np.sqrt(np.sum(r * r, axis=0))
+        dc = c - cond.mu_c
+        d = np.sqrt(cond.novelty_sq(dc, cond.solve_rows(dc)))
         return float(d) if c.ndim == 1 else d
 
     # ------------------------------------------------------------------ copies and files
