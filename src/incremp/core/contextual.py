@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import blas
 
 from incremp.core import modelfile, small
 from incremp.core.gaussian import Gaussian, readonly, symmetrize
@@ -159,8 +160,8 @@ class Conditioning:
     """
 
     __slots__ = (
-        "mu_w",
-        "mu_c",
+        "_mu_w",
+        "_mu_c",
         "_factors",
         "_moments",
         "_dims",
@@ -170,7 +171,6 @@ class Conditioning:
         "_scale",
         "_rows",
         "_ainv",
-        "_whiten",
         "_both",
         "_mu_c_f",
         "version",
@@ -178,10 +178,10 @@ class Conditioning:
 
     def __init__(self, moments: Moments, n_dims: int, n_basis: int, jitter: float):
         nw = n_dims * n_basis
-        mean = moments.mean
-        self.mu_w, self.mu_c = mean[:nw], mean[nw:]
-        a, scale = moments.scaled_block(nw)  # Sigma_cc / scale as floats (fastest for a few)
-        self._mu_c_f = mu_c = self.mu_c.tolist()
+        self._mu_w = self._mu_c = None  # (arrays on first use)
+        # mu_c and Sigma_cc / scale as floats (fastest for a few numbers)
+        mu_c, a, scale = moments.context_moments(nw)
+        self._mu_c_f = mu_c
         if moments._k0 == 0.0:
             _check_spread(a, scale, mu_c)
         for i, r in enumerate(a):  # the per-coordinate jitter J (as gaussian.jitter_diagonal)
@@ -196,8 +196,24 @@ class Conditioning:
         self.version = -1  # the accumulator's version it was built from (set by the model)
         self._moments = moments
         self._dims = (n_dims, n_basis)
-        self._rows = self._whiten = self._both = self._cov = self._tri = None
+        self._rows = self._both = self._cov = self._tri = None
         self._steps: OrderedDict[int, StepTerms] = OrderedDict()
+
+    @property
+    def mu_w(self) -> NDArray[np.float64]:
+        """``(n_weights,)`` ``mu_w`` (read-only)."""
+        mu = self._mu_w
+        if mu is None:
+            self._mu_w = mu = self._moments.mean[: self._dims[0] * self._dims[1]]
+        return mu
+
+    @property
+    def mu_c(self) -> NDArray[np.float64]:
+        """``(n_context,)`` ``mu_c`` (read-only)."""
+        mu = self._mu_c
+        if mu is None:
+            self._mu_c = mu = self._moments.mean[self._dims[0] * self._dims[1] :]
+        return mu
 
     @property
     def rows(self) -> NDArray[np.float64]:
@@ -207,27 +223,23 @@ class Conditioning:
         """
         rows = self._rows
         if rows is None:
-            nw = self.mu_w.shape[0]
+            nw = self._dims[0] * self._dims[1]
             rows = self._moments.scaled_rows(nw)[0][:, :nw]
             rows.setflags(write=False)
             self._rows = rows
         return rows
 
-    @property
-    def whiten_t(self) -> NDArray[np.float64]:
-        """``(C, C)`` ``L^-T``: ``(c - mu_c) @ whiten_t`` is the whitened ``L^-1 (c - mu_c)``."""
-        w = self._whiten
-        if w is None:
-            _, inv, root = self._factors
-            c = len(inv)
-            self._whiten = w = readonly(
-                np.array([[inv[j][i] / root for j in range(c)] for i in range(c)]).reshape(c, c)
-            )
-        return w
-
     def solve(self, dc: list[float]) -> list[float]:
         """``A_s^-1 dc`` for ``dc = c - mu_c`` as floats (``A_s = (Sigma_cc + J) / scale``)."""
         return small.matvec(self._ainv, dc)
+
+    def solve_rows(self, dc: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``A_s^-1 dc`` for every row of ``dc`` (``(..., C)``; ``A_s^-1`` is symmetric)."""
+        return dc @ np.array(self._ainv)
+
+    def novelty_sq(self, dc: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Squared novelties ``dc^T (Sigma_cc + J)^-1 dc`` from ``dc`` and ``y = A_s^-1 dc``."""
+        return np.maximum(np.einsum("...c,...c->...", dc, y) / self._scale, 0.0)
 
     def quad_weights(self) -> list[float]:
         """``scale [1, -A_s^-1_ii, -2 A_s^-1_ij (i < j), ...]``: weights of the quadratic rows.
@@ -265,12 +277,12 @@ class Conditioning:
     @property
     def gain(self) -> NDArray[np.float64]:
         """``(n_weights, C)`` ``K = Sigma_wc (Sigma_cc + J)^-1`` (eq. 12)."""
-        return self._products()[: self.mu_c.shape[0]].T
+        return self._products()[: len(self._mu_c_f)].T
 
     @property
     def explained(self) -> NDArray[np.float64]:
         """``(C, n_weights)`` ``B = L^-1 Sigma_cw``: ``Sigma_w|c = Sigma_ww - B^T B`` (eq. 13)."""
-        c = self.mu_c.shape[0]
+        c = len(self._mu_c_f)
         return self._products()[c : 2 * c]
 
     @property
@@ -396,7 +408,7 @@ class Conditioning:
     @property
     def dim(self) -> int:
         """Dimension of the joint."""
-        return self._moments.mean.shape[0]
+        return self._moments.dim
 
     def _block_variances(self, psi: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(T, D)`` ``psi_t^T Sigma_dd psi_t`` of the diagonal DoF blocks.
@@ -408,7 +420,7 @@ class Conditioning:
         d, n = self._dims
         view = self._moments.scatter_blocks(d, n)
         if view is None:
-            flat = _block_indices(d, n, self._moments.mean.shape[0])
+            flat = _block_indices(d, n, self._moments.dim)
             blocks = self._moments.cov_entries(flat).reshape(d, n, n)
             return np.einsum("dtn,tn->td", np.matmul(psi, blocks), psi)
         var = np.einsum("dtn,tn->td", np.matmul(psi, view[0]), psi)
@@ -793,23 +805,40 @@ class ContextualProMP:
         nw, nc = self.n_weights, self.n_context
         delta = x - (rg.mean if k0 > 0.0 else rg._mean)
         rg.update(x, checked=True)
-        rt, quad = k[3], k[4]  # rt = R^T, (C + 1, T D)
-        p = self.promp.basis_matrix(k[2]) @ delta[:nw].reshape(self.n_dims, self.n_basis).T
         a = kn / (kn + 1.0)
         coef = np.empty(nc + 1)  # [a delta_c; 1 / (k + 1)]
         np.multiply(delta[nw:], a, out=coef[:nc])
         coef[nc] = 1.0 / (kn + 1.0)
-        if lam != 1.0:
-            rt = rt * np.array([lam] * nc + [1.0])[:, None]
-        # new arrays, then a new list: a prediction running meanwhile keeps a consistent state
-        rt = rt + np.multiply.outer(coef, p.reshape(-1))
+        self._kept = self._kept_step(k, delta, coef, a, lam, 1.0)
+
+    def _kept_step(self, k: list, delta, coef, a: float, before: float, after: float) -> list:
+        """The kept ``[R^T, quad]`` after one rank-1 step, as a new list (for the new version).
+
+        ``R^T <- after_wc (before_wc R^T + coef p^T)``, ``V <- after (before V + a p^2)``, the
+        products ``r_i r_j`` anew; ``p = Psi delta_w`` (time-major) and ``before`` / ``after``
+        scale the ``wc`` rows and ``V`` only (forgetting). New arrays: a prediction running
+        meanwhile keeps a consistent state.
+        """
+        nc = self.n_context
+        right = np.ascontiguousarray(delta[: self.n_weights].reshape(self.n_dims, -1).T)
+        p = (self.promp.basis_matrix(k[2]) @ right).reshape(-1)  # (T D,), time-major
+        rt = k[3]
+        if before != 1.0:
+            rt = rt * np.array([before] * nc + [1.0])[:, None]
+        # one serial BLAS call (m n k = T D (C + 1), below OpenBLAS's threading threshold)
+        rt = blas.dgemm(1.0, p[:, None], coef[None, :], beta=1.0, c=rt.T).T
+        if after != 1.0:
+            rt[:nc] *= after
         rt.setflags(write=False)
+        quad = k[4]
         if quad is not None:
-            v = quad[0] * lam if lam != 1.0 else quad[0]
             p *= p
             p *= a
-            quad = _quad_rows(np.add(v, p.reshape(-1)), rt)
-        self._kept = [rg, rg._version, k[2], rt, quad]
+            v = np.add(quad[0] * before if before != 1.0 else quad[0], p, out=p)
+            if after != 1.0:
+                v *= after
+            quad = _quad_rows(v, rt)
+        return [self._rg, self._rg._version, k[2], rt, quad]
 
     def _kept_rows(self, cond: Conditioning, n_steps: int) -> NDArray[np.float64] | None:
         """The kept ``R^T`` at ``n_steps`` for :meth:`Conditioning.for_steps`, or None.
@@ -928,24 +957,11 @@ class ContextualProMP:
             return
         nw, nc = self.n_weights, self.n_context
         delta = x - mu
-        p = self.promp.basis_matrix(k[2]) @ delta[:nw].reshape(self.n_dims, self.n_basis).T
         b = kn / (kn - 1.0)
         coef = np.empty(nc + 1)  # -[b delta_c; 1 / (k - 1)]
         np.multiply(delta[nw:], -b, out=coef[:nc])
         coef[nc] = -1.0 / (kn - 1.0)
-        rt = k[3] + np.multiply.outer(coef, p.reshape(-1))
-        if lam != 1.0:
-            rt[:nc] /= lam
-        rt.setflags(write=False)
-        quad = k[4]
-        if quad is not None:
-            p *= p
-            p *= b
-            v = np.subtract(quad[0], p.reshape(-1))
-            if lam != 1.0:
-                v /= lam
-            quad = _quad_rows(v, rt)
-        self._kept = [rg, rg._version, k[2], rt, quad]
+        self._kept = self._kept_step(k, delta, coef, -b, 1.0, 1.0 / lam)
 
     def reset(self) -> ContextualProMP:
         """Forget every demonstration (the prior stays). Returns self."""
@@ -1076,11 +1092,10 @@ class ContextualProMP:
         shape = (b, n_steps, d)
         c1 = np.empty((b, nc + 1))
         dc = c - cond.mu_c
-        np.matmul(dc, np.array(cond._ainv), out=c1[:, :nc])  # (A_s^-1 symmetric)
+        c1[:, :nc] = cond.solve_rows(dc)
         c1[:, nc] = 1.0
         if b:
-            far = float(np.einsum("bc,bc->b", dc, c1[:, :nc]).max()) / cond._scale
-            _warn_if_far(math.sqrt(max(far, 0.0)))
+            _warn_if_far(math.sqrt(float(cond.novelty_sq(dc, c1[:, :nc]).max())))
         if out is None:
             mean = (c1 @ rows).reshape(shape)
             mean.setflags(write=False)
@@ -1099,8 +1114,8 @@ class ContextualProMP:
         evidence: bool,
     ) -> tuple[TrajectoryDistribution, NDArray[np.float64] | float | None]:
         """``p(tau | c, via points)`` and ``log p(via points | c)`` (O(m d^2), no eigh)."""
-        z = (c - cond.mu_c) @ cond.whiten_t
-        _warn_if_far(math.sqrt(float(np.max(np.sum(z * z, axis=-1)))))
+        dc = c - cond.mu_c
+        _warn_if_far(math.sqrt(float(np.max(cond.novelty_sq(dc, cond.solve_rows(dc))))))
         obs = via_point_blocks(self.promp.basis, self.n_dims, list(via_points))
         wm, wc_fn, log_ev = observe_blocks(
             cond.weight_mean(c), cond.cond_cov(), obs, evidence=evidence
@@ -1160,8 +1175,8 @@ class ContextualProMP:
         """
         c = self._context(context, batch=True)
         cond = self.conditioning()
-        r = cond.chol_inv @ (c - cond.mu_c).T
-        d = np.sqrt(np.sum(r * r, axis=0))
+        dc = c - cond.mu_c
+        d = np.sqrt(cond.novelty_sq(dc, cond.solve_rows(dc)))
         return float(d) if c.ndim == 1 else d
 
     # ------------------------------------------------------------------ copies and files
