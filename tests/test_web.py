@@ -832,7 +832,9 @@ def test_arm_drag_pulls_the_end_effector_toward_the_mouse(tmp_path):
     np.testing.assert_allclose(force[0], expected, rtol=1e-3, atol=1e-4)
 
 
+@pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")
 def test_a_server_thread_that_fails_to_start_closes_its_socket():
+    """The failed start-up is raised by ``start`` (its cause kept), not leaked from the thread."""
     import contextlib
 
     from starlette.applications import Starlette
@@ -843,7 +845,9 @@ def test_a_server_thread_that_fails_to_start_closes_its_socket():
         yield
 
     srv = ServerThread(Starlette(lifespan=broken))
-    with pytest.raises(RuntimeError, match="startup"):
+    with pytest.raises(RuntimeError, match=r"startup \(uvicorn exited with code 3") as raised:
         srv.start(timeout=20.0)
+    assert isinstance(raised.value.__cause__, SystemExit) and raised.value.__cause__.code == 3
+    assert srv.failure is raised.value.__cause__
     assert not srv.thread.is_alive()
     assert srv.sock.fileno() == -1  # closed: the port is free again

@@ -113,9 +113,17 @@ class ServerThread:
         self.page_url = page_url(self.url, self.token)
         self.headers = {"X-Incremp-Token": self.token} if self.token else {}
         self.server = uvicorn.Server(_config(app))
-        self.thread = threading.Thread(
-            target=self.server.run, kwargs={"sockets": [self.sock]}, name="incremp-web", daemon=True
-        )
+        #: what ended the server thread, if it raised (uvicorn exits with ``SystemExit(3)`` when
+        #: the app's start-up fails); :meth:`start` raises it as the cause of its error.
+        self.failure: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, name="incremp-web", daemon=True)
+
+    def _run(self) -> None:
+        """The thread: uvicorn's ``run``; a failure is kept for :meth:`start`, not leaked."""
+        try:
+            self.server.run(sockets=[self.sock])
+        except BaseException as exc:  # SystemExit from a failed start-up, or a crash
+            self.failure = exc
 
     def start(self, timeout: float = 30.0) -> ServerThread:
         """Start serving; returns once the server accepts connections.
@@ -128,7 +136,10 @@ class ServerThread:
         try:
             while not self.server.started:
                 if not self.thread.is_alive():
-                    raise RuntimeError("the web server stopped during startup (see the log)")
+                    raise RuntimeError(
+                        f"the web server stopped during startup ({_why(self.failure)}; see the "
+                        "log)"
+                    ) from self.failure
                 if time.monotonic() > deadline:
                     raise TimeoutError(f"the web server did not start within {timeout} s")
                 time.sleep(0.02)
@@ -148,3 +159,12 @@ class ServerThread:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def _why(failure: BaseException | None) -> str:
+    """How the server thread ended, in words."""
+    if failure is None:
+        return "it returned"
+    if isinstance(failure, SystemExit):
+        return f"uvicorn exited with code {failure.code}"
+    return f"{type(failure).__name__}: {failure}"
