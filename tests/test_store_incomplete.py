@@ -138,6 +138,38 @@ def test_interrupted_demonstrations_say_whether_the_console_resumes_them(capsys,
     assert "incomplete:" not in out and "discarded" in out
 
 
+def test_accepting_an_interrupted_demonstration_warns_and_needs_the_flag(capsys, tmp_path):
+    """Its last tau_D is a refinement (eq. 1) the robot never tracked: said, and opted into."""
+    store = tmp_path / "skills.db"
+    teach_into(store, n_contexts=2)
+    demo = _interrupted(store, "reach", [2.0, -3.0])
+    assert main(["skills", "undo", "reach", "--store", str(store)]) == 0
+    with open_store(store, read_only=True) as s:
+        head = s.head("reach")
+        last = s.iterations(demo)[-1]
+    assert last.tau_human is not None  # the last iteration replayed: its tau_D_next never ran
+    code, _, err = run(capsys, "skills", "accept", "reach", "--demo", str(demo), "--store",
+                       str(store))
+    assert code == 2
+    assert f"demonstration {demo} of skill 'reach' was interrupted" in err
+    assert "the refinement of iteration 0 (eq. 1), which the robot never tracked" in err
+    assert f"'incremp skills accept reach --demo {demo} --interrupted'" in err
+    assert f"'incremp skills discard reach --demo {demo}'" in err
+    with open_store(store, read_only=True) as s:
+        assert s.head("reach") == head and [i.id for i in s.incomplete("reach")] == [demo]
+    code, out, err = run(capsys, "skills", "accept", "reach", "--demo", str(demo), "--store",
+                         str(store), "--interrupted")
+    assert code == 0, err
+    assert f"added demonstration {demo}" in out
+    assert (f"warning: demonstration {demo} was interrupted: the tau_D added is the refinement "
+            "of iteration 0, which the robot never tracked") in err
+    with open_store(store, read_only=True) as s:
+        assert s.head("reach").kind == "merge" and demo in s.skill("reach").active
+        np.testing.assert_array_equal(s.demonstration(demo).tau_final,
+                                      last.tau_desired_next)
+        assert s.verify("reach") <= 1e-12
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_accept_incomplete_and_start_over_on_both_backends(backend, tmp_path):
     """The same store calls on SQLite and PostgreSQL (PostgreSQL: a real server)."""
@@ -151,7 +183,10 @@ def test_accept_incomplete_and_start_over_on_both_backends(backend, tmp_path):
         (left,) = s.incomplete("reach")
         assert (left.id, left.accepted, left.resumable) == (demo, False, False)
         model, head = s.model_and_head("reach")
-        snap = s.accept("reach", demo)
+        with pytest.raises(StoreError, match="never tracked"):
+            s.accept("reach", demo)
+        assert s.head("reach") == head  # nothing was committed
+        snap = s.accept("reach", demo, interrupted=True)
         assert (snap.kind, snap.parent_id, snap.base_id) == ("merge", head.id, left.taught_on)
         assert s.skill("reach").active == (1, demo) and s.verify("reach") <= 1e-12
         assert s.incomplete("reach") == []

@@ -126,6 +126,12 @@ def add_parser(sub) -> None:
     s.add_argument("name", help="the skill")
     s.add_argument("--demo", type=int, required=True, metavar="ID", help="the demonstration")
     s.add_argument("--note", default="", help="a note kept with the new snapshot")
+    s.add_argument(
+        "--interrupted",
+        action="store_true",
+        help="also add an interrupted demonstration (refused without it): its last tau_D is a "
+        "refinement the robot never tracked",
+    )
     s.set_defaults(func=_accept)
 
     s = skills.add_parser(
@@ -515,7 +521,7 @@ def _undo(args: argparse.Namespace) -> int:
 def _accept(args: argparse.Namespace) -> int:
     with _open(args, write=True) as store:
         why = {i.id: i for i in store.incomplete(args.name)}.get(args.demo)
-        snap = store.accept(args.name, args.demo, note=args.note)
+        snap = store.accept(args.name, args.demo, note=args.note, interrupted=args.interrupted)
         active = store.active(args.name)
     how = (
         f"merged onto snapshot {snap.parent_id} (taught on snapshot {snap.base_id})"
@@ -527,6 +533,13 @@ def _accept(args: argparse.Namespace) -> int:
         f"{how} (holds {_fmt_active(tuple(active))}{state}; undo it with: incremp skills undo "
         f"{printable(args.name)} --demo {args.demo})"
     )
+    if why is not None and not why.accepted:
+        print(
+            f"warning: demonstration {args.demo} was interrupted: the tau_D added is the "
+            f"refinement of iteration {why.n_iterations - 1}, which the robot never tracked "
+            f"(run it once: incremp skills eval {printable(args.name)} --context ...)",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -283,6 +283,18 @@ class Incomplete:
         )
 
 
+def _untracked(name: str, left: Incomplete) -> StoreError:
+    """The refusal to accept the interrupted demonstration ``left`` without the flag."""
+    return StoreError(
+        f"demonstration {left.id} of skill {name!r} was interrupted ({left.reason}): its last "
+        f"tau_D is the refinement of iteration {left.n_iterations - 1} (eq. 1), which the robot "
+        "never tracked, so nobody saw it run; nothing was committed. Add it anyway with "
+        f"'incremp skills accept {name} --demo {left.id} --interrupted' (accept(..., "
+        f"interrupted=True)), or set it aside with 'incremp skills discard {name} --demo "
+        f"{left.id}' and teach the context again"
+    )
+
+
 def check_update(
     model_class: str,
     weights: NDArray[np.float64] | None,
@@ -1129,7 +1141,9 @@ class SkillStore:
         return out
 
     @_sqlite_errors
-    def accept(self, name: str, demonstration_id: int, *, note: str = "") -> Snapshot:
+    def accept(
+        self, name: str, demonstration_id: int, *, note: str = "", interrupted: bool = False
+    ) -> Snapshot:
         """Add an incomplete demonstration of skill ``name`` to its current model.
 
         For a demonstration whose accept was refused because the skill changed while it was
@@ -1140,9 +1154,14 @@ class SkillStore:
         console's ``--merge`` would have: an ``update`` snapshot if the head has not moved, else
         a ``merge`` snapshot onto the current head (``base_id`` = the head it was taught on).
 
+        An interrupted demonstration (its last iteration was a replay, not the tracked run the
+        person accepted: :attr:`Incomplete.accepted` is false) ends on a refinement (eq. 1)
+        that the robot never tracked; it is added only with ``interrupted=True``.
+
         Raises:
             StoreError: the demonstration is not one of the skill's, was committed or discarded,
-                or has no iteration (nothing was tracked: teach the context again).
+                has no iteration (nothing was tracked: teach the context again), or was
+                interrupted and ``interrupted`` is false (nothing is written).
             UnknownNameError: no such skill or demonstration.
         """
         with self._write() as conn:
@@ -1170,6 +1189,8 @@ class SkillStore:
                     f"demonstration {demonstration_id} has no iteration (nothing was tracked); "
                     "teach the context again"
                 )
+            if not pending[demonstration_id].accepted and not interrupted:
+                raise _untracked(name, pending[demonstration_id])
             tau = from_npy(last[0], what=f"tau_D of demonstration {demonstration_id}")
             info = self.skill(name)
             model = models.from_state(info.model_class, *self.state(info.head_id))
