@@ -7,6 +7,7 @@ and teaches on from it; the store's model predicts what the saved one predicted.
 
 from __future__ import annotations
 
+import json
 import tracemalloc
 import zipfile
 
@@ -238,3 +239,49 @@ def test_the_console_teaches_on_from_an_imported_model(tmp_path):
     with open_store(store, read_only=True) as s:
         assert [snap.kind for snap in s.snapshots("mine")] == ["prior", "update"]
         assert s.verify("mine") == 0.0 and s.model("mine").n_samples_ == model.n_samples_ + 1
+
+
+def _list_rows(out: str) -> dict[str, dict[str, str]]:
+    lines = [line.split() for line in out.splitlines() if line and not line.startswith("(")]
+    head = lines[0]
+    return {r[0]: dict(zip(head, r, strict=False)) for r in lines[1:]}
+
+
+def test_list_and_show_say_how_many_imported_samples_a_skill_holds(capsys, tmp_path):
+    """An imported model's samples are in no demonstration: DEMOS 0/0 alone would hide them."""
+    store = tmp_path / "skills.db"
+    teach_into(store, n_contexts=3)  # "reach": 3 store demonstrations, nothing imported
+    model = _script_model("single", n=8)
+    with open_store(store) as s:
+        old_head = s.skill("reach").head_id
+        import_model(s, model.save(tmp_path / "model.npz"), name="mine", scenario="particle")
+    code, out, _ = run(capsys, "skills", "list", "--store", str(store))
+    assert code == 0
+    rows = _list_rows(out)
+    assert (rows["mine"]["DEMOS"], rows["mine"]["IMPORTED"]) == ("0/0", "8")
+    assert (rows["reach"]["DEMOS"], rows["reach"]["IMPORTED"]) == ("3/3", "-")
+    assert ("(IMPORTED: samples the model was fitted on outside the store, in no demonstration "
+            "(skills import MODEL.npz), not undoable one by one: mine 8;") in out
+    code, out, _ = run(capsys, "skills", "list", "--store", str(store), "--json")
+    by_name = {i["name"]: i for i in json.loads(out)}
+    assert by_name["mine"]["imported_samples"] == 8 and by_name["reach"]["imported_samples"] == 0
+    code, out, _ = run(capsys, "skills", "show", "mine", "--store", str(store))
+    assert code == 0
+    assert "model      ContextualProMP, 8 samples" in out
+    assert ("imported   8 samples fitted outside the store (model.npz), in no demonstration: "
+            "not undoable one by one") in out
+    code, out, _ = run(capsys, "skills", "show", "reach", "--store", str(store))
+    assert "imported " not in out
+    code, out, _ = run(capsys, "skills", "show", "mine", "--store", str(store), "--json")
+    shown = json.loads(out)
+    assert shown["imported_samples"] == 8 and shown["n_samples"] == 8
+    # a new version of "reach" from a script: its 3 demonstrations leave the model, 8 samples come
+    code, _, err = run(capsys, "skills", "import", str(tmp_path / "model.npz"), "--name", "reach",
+                       "--store", str(store))
+    assert code == 0, err
+    rows = _list_rows(run(capsys, "skills", "list", "--store", str(store))[1])
+    assert (rows["reach"]["DEMOS"], rows["reach"]["IMPORTED"]) == ("0/3", "8")
+    # restoring the old head brings back its root: nothing imported
+    assert run(capsys, "skills", "restore", "reach", str(old_head), "--store", str(store))[0] == 0
+    rows = _list_rows(run(capsys, "skills", "list", "--store", str(store))[1])
+    assert (rows["reach"]["DEMOS"], rows["reach"]["IMPORTED"]) == ("3/3", "-")

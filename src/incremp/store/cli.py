@@ -68,7 +68,8 @@ def add_parser(sub) -> None:
         parents=[common, as_json],
         help="the skills in the store",
         description="One line per skill: name, robot, demonstrations held by "
-        "the current model / committed, incomplete ones, snapshots, head.",
+        "the current model / committed, samples imported with the model (fitted outside the "
+        "store, in no demonstration), incomplete ones, snapshots, head.",
     )
     s.set_defaults(func=_list)
 
@@ -249,6 +250,7 @@ def _skill_json(info: SkillInfo) -> dict:
         "demonstrations": info.n_demonstrations,
         "incomplete": info.n_incomplete,
         "discarded": info.n_discarded,
+        "imported_samples": info.n_imported,
         "active": list(info.active),
     }
 
@@ -262,13 +264,14 @@ def _list(args: argparse.Namespace) -> int:
     if not infos:
         print(f"no skills in {store.path}")
         return 0
-    rows = [("NAME", "ROBOT", "DEMOS", "INCOMPLETE", "SNAPSHOTS", "HEAD", "CREATED")]
+    rows = [("NAME", "ROBOT", "DEMOS", "IMPORTED", "INCOMPLETE", "SNAPSHOTS", "HEAD", "CREATED")]
     for i in infos:
         rows.append(
             (
                 printable(i.name),
                 printable(i.robot or "-"),
                 f"{len(i.active)}/{i.n_demonstrations}",
+                f"{i.n_imported:g}" if i.n_imported else "-",
                 str(i.n_incomplete),
                 str(i.n_snapshots),
                 str(i.head_id),
@@ -276,6 +279,14 @@ def _list(args: argparse.Namespace) -> int:
             )
         )
     _table(rows)
+    carried = [i for i in infos if i.n_imported]
+    if carried:
+        print(
+            "(IMPORTED: samples the model was fitted on outside the store, in no demonstration "
+            "(skills import MODEL.npz), not undoable one by one: "
+            + ", ".join(f"{printable(i.name)} {i.n_imported:g}" for i in carried)
+            + "; DEMOS: held by the model / committed in the store)"
+        )
     left = [i for i in infos if i.n_incomplete]
     if left:
         print(
@@ -334,6 +345,13 @@ def _show(args: argparse.Namespace) -> int:
         + (f", {info.n_discarded} discarded" if info.n_discarded else "")
         + (" (why, and what to do: skills history)" if info.n_incomplete else "")
     )
+    if info.n_imported:
+        source = info.settings.get("imported")
+        print(
+            f"imported   {info.n_imported:g} samples fitted outside the store"
+            + (f" ({printable(str(source))})" if source else "")
+            + ", in no demonstration: not undoable one by one"
+        )
     print(
         f"rebuild    {'consistent' if consistent else 'INCONSISTENT'} "
         f"(max relative difference {diff:.3g})"

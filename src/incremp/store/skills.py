@@ -89,6 +89,11 @@ class SkillInfo:
         n_incomplete: demonstrations started but never committed (e.g. a crash mid-teaching),
             not counting the discarded ones.
         active: ids of the demonstrations held by the current model, in the order they were added.
+        n_discarded: demonstrations the person discarded (kept, never added).
+        n_imported: samples the current model holds that are in no store demonstration: the
+            ``n_samples`` of the root (``prior``) snapshot the head descends from, e.g. a model
+            fitted in a script and imported (``skills import MODEL.npz``); 0 for a skill that
+            started from an empty prior. They cannot be undone one by one.
     """
 
     id: int
@@ -103,6 +108,7 @@ class SkillInfo:
     n_incomplete: int
     active: tuple[int, ...]
     n_discarded: int = 0
+    n_imported: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -564,7 +570,7 @@ class SkillStore:
                 f"count({discarded}) FROM demonstrations WHERE skill_id = ?",
                 (sid,),
             ).fetchone()
-        _, steps = history.plan(snaps, head)
+        root, steps = history.plan(snaps, head)
         return SkillInfo(
             sid,
             name,
@@ -578,6 +584,7 @@ class SkillStore:
             incomplete,
             tuple(history.active(steps)),
             n_discarded,
+            float(snaps[root].n_samples or 0.0),
         )
 
     # -- snapshots ---------------------------------------------------------------------------
