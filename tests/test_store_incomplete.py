@@ -89,6 +89,109 @@ def test_an_accept_refused_after_a_concurrent_undo_is_kept_listed_and_can_be_add
     assert code == 2 and "was committed already; incomplete ones: none" in err
 
 
+def _refused_accept(client, store, capsys, context) -> dict:
+    """Teach ``context``, undo in 'another terminal' meanwhile, accept: the refusal's offer."""
+    teach_one_push(client, context)
+    assert main(["skills", "undo", "particle", "--store", str(store)]) == 0
+    capsys.readouterr()
+    client.send({"type": "accept"})
+    assert "changed while it was being taught" in client.error()["message"]
+    offer = client.until(lambda m: m["type"] == "merge_offer")
+    client.until_status(waiting_for="context")
+    return offer
+
+
+def test_the_console_offers_to_merge_a_refused_accept_or_keep_it_aside(capsys, tmp_path):
+    """Merge does what 'skills accept NAME --demo ID' does; Keep aside leaves it incomplete."""
+    store = tmp_path / "skills.db"
+    manager = make_manager(store)
+    with ServerThread(create_app(manager)) as srv:
+        client = Client(srv)
+        teach_one_push(client)
+        client.send({"type": "accept"})
+        client.until(lambda m: m["type"] == "update")
+        client.until_status(waiting_for="context")
+        context = [-1.0, 1.5]
+        offer = _refused_accept(client, store, capsys, context)
+        demo_id, w, _ = manager.recorder.pending
+        with open_store(store, read_only=True) as s:
+            head = s.head("particle")
+            expected = models.state_of(models.merged(
+                s.skill("particle").model_class, *s.state(head.id), w, np.array(context)))
+        assert offer["demonstration"] == demo_id and offer["head"] == head.id
+        assert offer["command"] == f"incremp skills accept particle --demo {demo_id}"
+        assert offer["taught_on"] == 2 and offer["iterations"] == 2
+        client.send({"type": "merge"})
+        merged = client.until(lambda m: m["type"] == "merged")
+        status = client.until_status(waiting_for="context")
+        assert (merged["demonstration"], merged["kind"], merged["parent"]) == (
+            demo_id, "merge", head.id)
+        assert merged["n_samples"] == 1.0 == status["n_samples"]
+        assert status["head"] == merged["snapshot"] == merged["head"]
+        with open_store(store, read_only=True) as s:
+            snap = s.head("particle")
+            assert (snap.id, snap.kind, snap.base_id) == (merged["snapshot"], "merge", 2)
+            # bit for bit what the console's --merge (and skills accept) would have committed
+            assert models.state_difference(s.state(snap.id), expected) == 0.0
+            assert s.verify("particle") == 0.0 and s.incomplete("particle") == []
+            assert s.skill("particle").active == (demo_id,)
+        assert manager.recorder.pending is None and manager.recorder.head_id == snap.id
+        assert manager.model.n_samples_ == 1
+        client.send({"type": "merge"})
+        assert "nothing to merge: no refused accept waits" in client.error()["message"]
+        _keep_aside(srv, client, manager, store, capsys)  # once more: keep it aside
+        client.close()
+
+
+def _keep_aside(srv, client, manager, store, capsys) -> None:
+    offer = _refused_accept(client, store, capsys, [2.0, -2.5])
+    with open_store(store, read_only=True) as s:
+        head = s.head("particle")
+    viewer = Client(srv)  # a browser that connects now sees the offer too
+    assert viewer.welcome["state"]["latest"]["merge_offer"] == offer
+    viewer.close()
+    client.send({"type": "keep"})
+    kept = client.until(lambda m: m["type"] == "kept")
+    assert (kept["demonstration"], kept["command"]) == (offer["demonstration"], offer["command"])
+    client.until_status(waiting_for="context")
+    assert "merge_offer" not in manager.state()["latest"]
+    client.send({"type": "keep"})
+    assert "nothing to keep" in client.error()["message"]
+    with open_store(store, read_only=True) as s:
+        assert s.head("particle") == head  # nothing committed
+        assert [i.id for i in s.incomplete("particle")] == [offer["demonstration"]]
+
+
+def test_merge_pending_after_a_reload_merges_instead_of_overwriting_the_undo(tmp_path):
+    """A console reloads the model (``head_id`` = the new head) before the person merges."""
+    from store_helpers import particle_session
+
+    store = tmp_path / "skills.db"
+    teach_into(store, n_contexts=2)
+    with open_store(store) as s:
+        session = particle_session(1)
+        session.model = s.model("reach")
+        recorder = StoreRecorder.attach(session, s, "reach")
+        undo = recorder.on_context_start
+
+        def on_context_start(c, tau):
+            undo(c, tau)
+            s.undo("reach")  # another terminal, while the context is taught
+
+        recorder.on_context_start = on_context_start
+        with pytest.raises(StoreError, match="changed while it was being taught"):
+            session.teach(np.array([2.0, -1.0]))
+        head = s.head("reach")
+        recorder.head_id = head.id  # what the console's reload does
+        demo, w, _ = recorder.pending
+        expected = models.state_of(models.merged(
+            s.skill("reach").model_class, *s.state(head.id), w, np.array([2.0, -1.0])))
+        snap, model = recorder.merge_pending()
+        assert (snap.kind, snap.parent_id) == ("merge", head.id)
+        assert models.state_difference(s.state(snap.id), expected) == 0.0
+        assert s.skill("reach").active == (1, demo) and s.verify("reach") <= 1e-12
+
+
 class _Interrupt(Exception):
     pass
 

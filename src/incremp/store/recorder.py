@@ -118,6 +118,7 @@ class StoreRecorder:
         self.head_id: int | None = None
         #: ``(demonstration_id, weights, model)`` of an update whose commit was refused.
         self.pending: tuple[int, Any, Any] | None = None
+        self._pending_head: int | None = None  # the head the pending update was computed on
         self._requested = name
         self._robot = robot
         self._settings = settings
@@ -251,6 +252,7 @@ class StoreRecorder:
             )
         except StoreError:
             self.pending = (self.demonstration_id, w, model.copy())
+            self._pending_head = self.head_id  # a reload may move head_id on meanwhile
             raise
         self.pending = None
         if snap.kind == "merge":  # the session goes on from the merged head
@@ -263,7 +265,9 @@ class StoreRecorder:
 
         For the person at a console who was told that the skill changed while they taught it:
         their demonstration is added to the new head (a ``merge`` snapshot, see
-        :meth:`~incremp.store.skills.SkillStore.commit_update`).
+        :meth:`~incremp.store.skills.SkillStore.commit_update`), also after :attr:`head_id` was
+        moved to the new head (a console that reloaded the model): the update is committed
+        against the head it was computed on.
 
         Returns:
             ``(snapshot, model)``: the merge snapshot and its model; make that the session's
@@ -275,7 +279,9 @@ class StoreRecorder:
         if self.pending is None:
             raise StoreError("no refused update to merge (the last update was committed)")
         demo, w, model = self.pending
-        snap = self.store.commit_update(demo, w, model, expected_head=self.head_id, merge=True)
+        snap = self.store.commit_update(
+            demo, w, model, expected_head=self._pending_head, merge=True
+        )
         if snap.kind == "merge":
             model = self.store.model(self.name, snap.id)
         self.pending, self.head_id, self.demonstration_id = None, snap.id, None
