@@ -379,6 +379,8 @@ class TeachingManager:
                     self._teach(context)
                 elif msg.type == "undo":
                     self._undo(cmd)
+                elif msg.type in ("merge", "keep"):
+                    self._answer_offer(cmd)
                 elif msg.type == "discard":
                     self._reply(cmd, "nothing to discard: no context is being taught")
                 else:
@@ -523,6 +525,7 @@ class TeachingManager:
             except _NotRecorded as exc:
                 self._end_context(f"the update was not recorded: {exc.__cause__}")
                 self._reload()
+                self._offer_merge()
                 return
             except Exception as exc:
                 resume = self._after_failure(context, exc)
@@ -646,7 +649,7 @@ class TeachingManager:
         offset = 0 if resume is None else resume.next_index
         with self._lock:
             self._active = _Active(c, novelty, n_iterations=offset)
-            for key in ("tracked", "iteration"):
+            for key in ("tracked", "iteration", "merge_offer"):  # a new context: kept aside
                 self._latest.pop(key, None)
         self._remember({
             "type": "context",
@@ -706,6 +709,61 @@ class TeachingManager:
             "n_samples": float(model.n_samples_),
             "prior": self.scene.bands(model, None),
             "head": head.id,
+        })
+
+    # -- a refused accept: merge it now or keep it aside (teaching thread) ----------------------
+
+    def _offer_merge(self) -> None:
+        """After a refused accept, offer the page what ``skills accept NAME --demo ID`` does."""
+        pending, name = self.recorder.pending, self.recorder.name
+        if pending is None:
+            return
+        try:
+            left = {i.id: i for i in self.store.incomplete(name)}.get(pending[0])
+        except Exception:  # the refusal stands as told; only the offer is left out
+            log.exception("reading the incomplete demonstrations of skill %s failed", name)
+            return
+        if left is None or not left.accepted:
+            return
+        self._remember({
+            "type": "merge_offer",
+            "demonstration": left.id,
+            "iterations": left.n_iterations,
+            "taught_on": left.taught_on,
+            "head": left.head,
+            "command": f"incremp skills accept {name} --demo {left.id}",
+        })
+
+    def _answer_offer(self, cmd: Command) -> None:
+        """``merge``: add the refused demonstration to the current model; ``keep``: leave it."""
+        with self._lock:
+            offer = self._latest.get("merge_offer")
+        kind = cmd.message.type
+        if offer is None:
+            self._reply(cmd, f"nothing to {kind}: no refused accept waits (an incomplete "
+                             "demonstration can be added with 'incremp skills accept')")
+            return
+        demo = offer["demonstration"]
+        if kind == "merge":
+            try:  # exactly the command line's accept (a merge snapshot onto the current head)
+                snap = self.store.accept(self.recorder.name, demo, note=(
+                    "merged at the console after its accept was refused (taught on snapshot "
+                    f"{offer['taught_on']})"))
+            except (StoreError, IncrempError) as exc:
+                self._reply(cmd, f"the merge was refused: {exc}")
+                return
+        with self._lock:
+            self._latest.pop("merge_offer", None)
+        self.recorder.pending = None
+        if kind == "keep":
+            self.publish({"type": "kept", "demonstration": demo, "command": offer["command"]})
+            return
+        self._reload()
+        model = self.model
+        self.publish({
+            "type": "merged", "demonstration": demo, "snapshot": snap.id, "kind": snap.kind,
+            "parent": snap.parent_id, "n_samples": float(model.n_samples_),
+            "prior": self.scene.bands(model, None), "head": self._info.get("head"),
         })
 
     # -- a robot console's hooks (the Franka; teaching thread) ----------------------------------

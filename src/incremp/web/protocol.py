@@ -17,6 +17,10 @@ Every message is one JSON object with a ``"type"``:
 ``{"type": "undo"}``    take the last accepted context out of the model.
 ``{"type": "discard"}`` end the current context without updating the model and teach it again
                         from the model's guess (nothing is committed).
+``{"type": "merge"}``   after an accept refused because the skill changed meanwhile (the server
+                        sent ``merge_offer``): add that demonstration to the current model, as
+                        ``incremp skills accept NAME --demo ID`` does.
+``{"type": "keep"}``    leave it aside instead (incomplete in the store, nothing committed).
 ``{"type": "preview", "context": [...]}``
                         the model's prediction and novelty for a context (no teaching).
 ``{"type": "random"}``  a random context drawn by the server, previewed.
@@ -64,11 +68,13 @@ from incremp.errors import ProtocolError  # ProtocolError re-exported here
 MAX_MESSAGE_CHARS = 4096
 #: Message types a browser may send.
 MESSAGE_TYPES = ("key", "drag", "run", "accept", "undo", "discard", "preview", "random", "ping",
-                 "deadman", "heartbeat", "stop", "confirm", "cancel", "recover", "move_to_start")
+                 "deadman", "heartbeat", "stop", "confirm", "cancel", "recover", "move_to_start",
+                 "merge", "keep")
 #: Keys the particle page sends.
 KEYS = ("ArrowUp", "ArrowDown")
 #: Message types that change the teaching state (only the controlling browser may send them).
-COMMANDS = ("run", "accept", "undo", "discard", "confirm", "cancel", "recover", "move_to_start")
+COMMANDS = ("run", "accept", "undo", "discard", "confirm", "cancel", "recover", "move_to_start",
+            "merge", "keep")
 #: Commands about the robot itself, carried out whenever the app waits (a robot console's).
 ROBOT_COMMANDS = ("recover", "move_to_start")
 #: Safety messages handled at once by the server, never queued (a robot console's).
@@ -122,6 +128,14 @@ class _Discard(_Base, tag="discard"):
     pass
 
 
+class _Merge(_Base, tag="merge"):
+    pass
+
+
+class _Keep(_Base, tag="keep"):
+    pass
+
+
 class _Deadman(_Base, tag="deadman"):
     down: bool
 
@@ -152,7 +166,7 @@ class _MoveToStart(_Base, tag="move_to_start"):
 
 _DECODER = msgspec.json.Decoder(_Key | _Drag | _Run | _Preview | _Ping | _Accept | _Undo | _Random
                                    | _Discard | _Deadman | _Heartbeat | _Stop | _Confirm
-                                   | _Cancel | _Recover | _MoveToStart)
+                                   | _Cancel | _Recover | _MoveToStart | _Merge | _Keep)
 
 #: What each message must look like (quoted in error messages).
 SHAPES = {
