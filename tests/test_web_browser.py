@@ -365,3 +365,70 @@ def test_arm_page_composites_nothing_over_the_3d_view(page, tmp_path):
         page.mouse.up()
     finally:
         server.stop()
+
+
+def _refused_accept(page, store: Path, context: str) -> None:
+    """Type ``context``, Run (Enter), undo in 'another terminal', then click Accept: refused."""
+    field = page.get_by_test_id("context")
+    field.click()
+    page.keyboard.press("Control+A")
+    page.keyboard.type(context)
+    page.keyboard.press("Enter")
+    wait_status(page, "s.waiting_for === 'decision'")
+    with open_store(store) as s:
+        s.undo("particle")
+    page.get_by_test_id("accept").click()
+    page.get_by_test_id("offer").wait_for(state="visible")
+    assert "changed while it was being taught" in page.get_by_test_id("error").inner_text()
+    # the buttons take commands once the app waits for a context again (its status follows)
+    page.wait_for_function("!document.querySelector('[data-testid=merge]').disabled")
+
+
+def test_a_refused_accept_is_merged_with_a_key_or_kept_aside_with_the_mouse(page, tmp_path):
+    """After a concurrent undo the page offers what 'skills accept NAME --demo ID' does."""
+    store = tmp_path / "skills.db"
+    server, manager = serve("particle", store)
+    try:
+        page.goto(server.page_url)
+        wait_status(page, "s.waiting_for === 'context'")
+        assert page.get_by_test_id("offer").is_hidden()
+        page.get_by_test_id("context").fill("4, -3")
+        page.get_by_test_id("run").click()
+        wait_status(page, "s.waiting_for === 'decision'")
+        page.get_by_test_id("accept").click()
+        wait_status(page, "s.waiting_for === 'context' && s.n_samples === 1")
+
+        _refused_accept(page, store, "-2, 3")
+        with open_store(store, read_only=True) as s:
+            demo = s.demonstrations("particle")[-1].id
+            undo_head = s.head("particle").id
+        text = page.get_by_test_id("offer-text").inner_text()
+        assert f"Demonstration {demo} (1 iteration) is kept in the store but not" in text
+        assert f"'incremp skills accept particle --demo {demo}' does" in text
+        assert "Merge it into the current model (M), Keep it aside (K)" in \
+            page.get_by_test_id("status").inner_text()
+        screenshot(page, tmp_path, "particle-merge-offer.png")
+        page.get_by_test_id("canvas").click()  # focus off the context field: keys are commands
+        page.keyboard.press("m")
+        wait_status(page, "s.waiting_for === 'context' && s.n_samples === 1 && "
+                    f"s.head === {undo_head + 1}")
+        page.get_by_test_id("offer").wait_for(state="hidden")
+        assert f"demonstration {demo} merged" in page.get_by_test_id("note").inner_text()
+        with open_store(store, read_only=True) as s:
+            head = s.head("particle")
+            assert (head.kind, head.parent_id, head.demonstration_id) == ("merge", undo_head, demo)
+            assert s.verify("particle") == 0.0 and s.incomplete("particle") == []
+
+        _refused_accept(page, store, "1, 1")
+        with open_store(store, read_only=True) as s:
+            kept, head = s.demonstrations("particle")[-1].id, s.head("particle")
+        assert page.get_by_test_id("merge").is_enabled()
+        page.get_by_test_id("keep").click()
+        page.get_by_test_id("offer").wait_for(state="hidden")
+        assert f"demonstration {kept} kept aside" in page.get_by_test_id("note").inner_text()
+        with open_store(store, read_only=True) as s:
+            assert s.head("particle") == head
+            assert [i.id for i in s.incomplete("particle")] == [kept]
+    finally:
+        server.stop()
+        manager.stop()

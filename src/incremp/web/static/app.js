@@ -144,6 +144,10 @@
         : "your turn: press Run (or grab the hand and press Enter) to replay while you guide " +
           "it; or Accept to keep τ_D";
     }
+    if (s.waiting_for === "context" && state.offer) {
+      return "the accept was refused: Merge it into the current model (M), Keep it aside (K), " +
+        "or choose a context and press Run";
+    }
     if (s.waiting_for === "context") return "choose a context and press Run";
     if (s.waiting_for === "confirm") {
       return "check the plan shown, then hold the deadman and press Move (or Cancel)";
@@ -209,6 +213,53 @@
     const err = state.errors[state.errors.length - 1];
     put("error", err ? err : "");
     if ($("note")) put("note", state.note || "");
+    updateOffer(mine && idle && s.waiting_for === "context");
+  }
+
+  // -- a refused accept (the skill changed while it was taught): merge it, or keep it aside --
+  // The server sends merge_offer after the refusal; Merge does what `incremp skills accept NAME
+  // --demo ID` does (a merge snapshot onto the current head), Keep aside leaves it in the store.
+  function buildOffer() {
+    const err = $("error");
+    if ($("offer") || !err) return;
+    const box = document.createElement("div");
+    box.id = "offer";
+    box.className = "offer";
+    box.hidden = true;
+    box.setAttribute("role", "group");
+    box.setAttribute("aria-labelledby", "offer-text");
+    box.setAttribute("data-testid", "offer");
+    box.innerHTML = '<p id="offer-text" data-testid="offer-text"></p><div class="row buttons">' +
+      '<button id="merge" data-testid="merge" title="add it to the current model (M)">' +
+      "Merge into the current model</button>" +
+      '<button id="keep" data-testid="keep" title="leave it in the store, not in the model (K)">' +
+      "Keep aside</button></div>";
+    const status = $("status") || err; // right under the status line, next to the buttons
+    status.parentNode.insertBefore(box, status.nextSibling);
+    if (!$("note")) { // what was merged or kept is said here (the arm's page has this line)
+      const note = document.createElement("p");
+      note.id = "note";
+      note.className = "stats";
+      note.setAttribute("data-testid", "note");
+      err.parentNode.insertBefore(note, err);
+    }
+    $("merge").addEventListener("click", () => command({ type: "merge" }));
+    $("keep").addEventListener("click", () => command({ type: "keep" }));
+  }
+
+  function updateOffer(canAct) {
+    const box = $("offer");
+    if (!box) return;
+    const offer = state.offer;
+    box.hidden = !offer;
+    if (offer) {
+      const n = offer.iterations;
+      put("offer-text", `Demonstration ${offer.demonstration} (${n} iteration${n === 1 ? "" : "s"}) ` +
+        "is kept in the store but not in the model. Merge it into the current model (snapshot " +
+        `${offer.head}), as '${offer.command}' does, or keep it aside.`);
+    }
+    $("merge").disabled = !(canAct && offer);
+    $("keep").disabled = !(canAct && offer);
   }
 
   function median(a) {
@@ -267,6 +318,7 @@
         state.status = m.state.status;
         state.latest = m.state.latest || {};
         state.prior = m.state.prior || null;
+        state.offer = state.latest.merge_offer || null;
         if (window.incrempScene && !state.sceneReady) {
           window.incrempScene.init($("canvas"), state, { send, sendInput });
           state.sceneReady = true;
@@ -288,6 +340,7 @@
         return;
       case "context":
         state.latest = { context: m };
+        state.offer = null; // a new context: the refused demonstration stays aside
         state.preview = null;
         state.live.frames = [];
         $("context").value = m.context.map((v) => v.toFixed(2)).join(", ");
@@ -313,6 +366,21 @@
         state.latest = {};
         state.prior = m.prior;
         state.preview = null;
+        break;
+      case "merge_offer":
+        state.offer = m;
+        break;
+      case "merged": // the refused demonstration is in the model now (a merge snapshot)
+        state.offer = null;
+        state.latest = {};
+        state.prior = m.prior;
+        state.preview = null;
+        state.note = `demonstration ${m.demonstration} merged into the model: snapshot ${m.snapshot}`;
+        break;
+      case "kept":
+        state.offer = null;
+        state.note = `demonstration ${m.demonstration} kept aside in the store (add it later ` +
+          `with: ${m.command})`;
         break;
       case "discarded": // the context starts again from the model's guess ("context" follows)
         state.latest = {};
@@ -420,6 +488,13 @@
         $("discard").click();
         return;
       }
+      // M merges a refused accept into the current model, K keeps it aside
+      for (const [key, id] of [["m", "merge"], ["k", "keep"]]) {
+        if (!typing && !e.repeat && e.key.toLowerCase() === key && $(id) && !$(id).disabled) {
+          $(id).click();
+          return;
+        }
+      }
       if (e.key === "Enter" && !e.repeat && el !== $("context") && !(el && el.tagName === "BUTTON")) {
         if (!$("run").disabled) $("run").click();
         return;
@@ -449,6 +524,7 @@
 
   window.incremp = { state, stats, send, sendInput, command, redraw, latestRuns };
   window.addEventListener("DOMContentLoaded", () => {
+    buildOffer();
     wireControls();
     wireKeys();
     connect();
