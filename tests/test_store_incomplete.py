@@ -247,6 +247,9 @@ def test_accepting_an_interrupted_demonstration_warns_and_needs_the_flag(capsys,
     teach_into(store, n_contexts=2)
     demo = _interrupted(store, "reach", [2.0, -3.0])
     assert main(["skills", "undo", "reach", "--store", str(store)]) == 0
+    code, out, _ = run(capsys, "skills", "history", "reach", "--store", str(store))
+    assert (f"incremp skills accept reach --demo {demo} --interrupted (its last tau_D was never "
+            "tracked)") in out
     with open_store(store, read_only=True) as s:
         head = s.head("reach")
         last = s.iterations(demo)[-1]

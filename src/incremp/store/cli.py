@@ -6,7 +6,7 @@ Subcommands (each takes ``--store PATH``; default ``$INCREMP_STORE`` or the user
     incremp skills show NAME
     incremp skills history NAME
     incremp skills undo NAME [--demo ID]
-    incremp skills accept NAME --demo ID      (an incomplete demonstration, into the model)
+    incremp skills accept NAME --demo ID [--interrupted]   (an incomplete one, into the model)
     incremp skills discard NAME --demo ID
     incremp skills restore NAME SNAPSHOT
     incremp skills export NAME --format npz|csv|lerobot [--out PATH] [--force]
@@ -474,13 +474,14 @@ def _incomplete_lines(name: str, left) -> None:
     print("incomplete: taught but not in the model; nothing is lost, every iteration is kept:")
     for i in left:
         print(f"  demo {i.id}: {i.n_iterations} iterations, {i.reason}")
-    ids = [i.id for i in left if i.n_iterations and not i.resumable]
+    ids = [i for i in left if i.n_iterations and not i.resumable]
     if ids:
-        n = printable(name)
+        n, last = printable(name), ids[-1]
+        flag = "" if last.accepted else " --interrupted (its last tau_D was never tracked)"
         print(
-            f"add one to the current model: incremp skills accept {n} --demo {ids[-1]}; "
+            f"add one to the current model: incremp skills accept {n} --demo {last.id}{flag}; "
             f"or mark it discarded (kept, never added): incremp skills discard {n} --demo "
-            f"{ids[-1]}"
+            f"{last.id}"
         )
 
 
