@@ -6,7 +6,7 @@ Subcommands (each takes ``--store PATH``; default ``$INCREMP_STORE`` or the user
     incremp skills show NAME
     incremp skills history NAME
     incremp skills undo NAME [--demo ID]
-    incremp skills accept NAME --demo ID      (an incomplete demonstration, into the model)
+    incremp skills accept NAME --demo ID [--interrupted]   (an incomplete one, into the model)
     incremp skills discard NAME --demo ID
     incremp skills restore NAME SNAPSHOT
     incremp skills export NAME --format npz|csv|lerobot [--out PATH] [--force]
@@ -68,7 +68,8 @@ def add_parser(sub) -> None:
         parents=[common, as_json],
         help="the skills in the store",
         description="One line per skill: name, robot, demonstrations held by "
-        "the current model / committed, incomplete ones, snapshots, head.",
+        "the current model / committed, samples imported with the model (fitted outside the "
+        "store, in no demonstration), incomplete ones, snapshots, head.",
     )
     s.set_defaults(func=_list)
 
@@ -126,6 +127,12 @@ def add_parser(sub) -> None:
     s.add_argument("name", help="the skill")
     s.add_argument("--demo", type=int, required=True, metavar="ID", help="the demonstration")
     s.add_argument("--note", default="", help="a note kept with the new snapshot")
+    s.add_argument(
+        "--interrupted",
+        action="store_true",
+        help="also add an interrupted demonstration (refused without it): its last tau_D is a "
+        "refinement the robot never tracked",
+    )
     s.set_defaults(func=_accept)
 
     s = skills.add_parser(
@@ -243,6 +250,7 @@ def _skill_json(info: SkillInfo) -> dict:
         "demonstrations": info.n_demonstrations,
         "incomplete": info.n_incomplete,
         "discarded": info.n_discarded,
+        "imported_samples": info.n_imported,
         "active": list(info.active),
     }
 
@@ -256,13 +264,14 @@ def _list(args: argparse.Namespace) -> int:
     if not infos:
         print(f"no skills in {store.path}")
         return 0
-    rows = [("NAME", "ROBOT", "DEMOS", "INCOMPLETE", "SNAPSHOTS", "HEAD", "CREATED")]
+    rows = [("NAME", "ROBOT", "DEMOS", "IMPORTED", "INCOMPLETE", "SNAPSHOTS", "HEAD", "CREATED")]
     for i in infos:
         rows.append(
             (
                 printable(i.name),
                 printable(i.robot or "-"),
                 f"{len(i.active)}/{i.n_demonstrations}",
+                f"{i.n_imported:g}" if i.n_imported else "-",
                 str(i.n_incomplete),
                 str(i.n_snapshots),
                 str(i.head_id),
@@ -270,6 +279,14 @@ def _list(args: argparse.Namespace) -> int:
             )
         )
     _table(rows)
+    carried = [i for i in infos if i.n_imported]
+    if carried:
+        print(
+            "(IMPORTED: samples the model was fitted on outside the store, in no demonstration "
+            "(skills import MODEL.npz), not undoable one by one: "
+            + ", ".join(f"{printable(i.name)} {i.n_imported:g}" for i in carried)
+            + "; DEMOS: held by the model / committed in the store)"
+        )
     left = [i for i in infos if i.n_incomplete]
     if left:
         print(
@@ -328,6 +345,13 @@ def _show(args: argparse.Namespace) -> int:
         + (f", {info.n_discarded} discarded" if info.n_discarded else "")
         + (" (why, and what to do: skills history)" if info.n_incomplete else "")
     )
+    if info.n_imported:
+        source = info.settings.get("imported")
+        print(
+            f"imported   {info.n_imported:g} samples fitted outside the store"
+            + (f" ({printable(str(source))})" if source else "")
+            + ", in no demonstration: not undoable one by one"
+        )
     print(
         f"rebuild    {'consistent' if consistent else 'INCONSISTENT'} "
         f"(max relative difference {diff:.3g})"
@@ -450,13 +474,14 @@ def _incomplete_lines(name: str, left) -> None:
     print("incomplete: taught but not in the model; nothing is lost, every iteration is kept:")
     for i in left:
         print(f"  demo {i.id}: {i.n_iterations} iterations, {i.reason}")
-    ids = [i.id for i in left if i.n_iterations and not i.resumable]
+    ids = [i for i in left if i.n_iterations and not i.resumable]
     if ids:
-        n = printable(name)
+        n, last = printable(name), ids[-1]
+        flag = "" if last.accepted else " --interrupted (its last tau_D was never tracked)"
         print(
-            f"add one to the current model: incremp skills accept {n} --demo {ids[-1]}; "
+            f"add one to the current model: incremp skills accept {n} --demo {last.id}{flag}; "
             f"or mark it discarded (kept, never added): incremp skills discard {n} --demo "
-            f"{ids[-1]}"
+            f"{last.id}"
         )
 
 
@@ -515,7 +540,7 @@ def _undo(args: argparse.Namespace) -> int:
 def _accept(args: argparse.Namespace) -> int:
     with _open(args, write=True) as store:
         why = {i.id: i for i in store.incomplete(args.name)}.get(args.demo)
-        snap = store.accept(args.name, args.demo, note=args.note)
+        snap = store.accept(args.name, args.demo, note=args.note, interrupted=args.interrupted)
         active = store.active(args.name)
     how = (
         f"merged onto snapshot {snap.parent_id} (taught on snapshot {snap.base_id})"
@@ -527,6 +552,13 @@ def _accept(args: argparse.Namespace) -> int:
         f"{how} (holds {_fmt_active(tuple(active))}{state}; undo it with: incremp skills undo "
         f"{printable(args.name)} --demo {args.demo})"
     )
+    if why is not None and not why.accepted:
+        print(
+            f"warning: demonstration {args.demo} was interrupted: the tau_D added is the "
+            f"refinement of iteration {why.n_iterations - 1}, which the robot never tracked "
+            f"(run it once: incremp skills eval {printable(args.name)} --context ...)",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -89,6 +89,11 @@ class SkillInfo:
         n_incomplete: demonstrations started but never committed (e.g. a crash mid-teaching),
             not counting the discarded ones.
         active: ids of the demonstrations held by the current model, in the order they were added.
+        n_discarded: demonstrations the person discarded (kept, never added).
+        n_imported: samples the current model holds that are in no store demonstration: the
+            ``n_samples`` of the root (``prior``) snapshot the head descends from, e.g. a model
+            fitted in a script and imported (``skills import MODEL.npz``); 0 for a skill that
+            started from an empty prior. They cannot be undone one by one.
     """
 
     id: int
@@ -103,6 +108,7 @@ class SkillInfo:
     n_incomplete: int
     active: tuple[int, ...]
     n_discarded: int = 0
+    n_imported: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -281,6 +287,18 @@ class Incomplete:
         return "interrupted; " + (since if changed else "a newer context was started") + (
             ": the console will not resume it"
         )
+
+
+def _untracked(name: str, left: Incomplete) -> StoreError:
+    """The refusal to accept the interrupted demonstration ``left`` without the flag."""
+    return StoreError(
+        f"demonstration {left.id} of skill {name!r} was interrupted ({left.reason}): its last "
+        f"tau_D is the refinement of iteration {left.n_iterations - 1} (eq. 1), which the robot "
+        "never tracked, so nobody saw it run; nothing was committed. Add it anyway with "
+        f"'incremp skills accept {name} --demo {left.id} --interrupted' (accept(..., "
+        f"interrupted=True)), or set it aside with 'incremp skills discard {name} --demo "
+        f"{left.id}' and teach the context again"
+    )
 
 
 def check_update(
@@ -552,7 +570,7 @@ class SkillStore:
                 f"count({discarded}) FROM demonstrations WHERE skill_id = ?",
                 (sid,),
             ).fetchone()
-        _, steps = history.plan(snaps, head)
+        root, steps = history.plan(snaps, head)
         return SkillInfo(
             sid,
             name,
@@ -566,6 +584,7 @@ class SkillStore:
             incomplete,
             tuple(history.active(steps)),
             n_discarded,
+            float(snaps[root].n_samples or 0.0),
         )
 
     # -- snapshots ---------------------------------------------------------------------------
@@ -1129,7 +1148,9 @@ class SkillStore:
         return out
 
     @_sqlite_errors
-    def accept(self, name: str, demonstration_id: int, *, note: str = "") -> Snapshot:
+    def accept(
+        self, name: str, demonstration_id: int, *, note: str = "", interrupted: bool = False
+    ) -> Snapshot:
         """Add an incomplete demonstration of skill ``name`` to its current model.
 
         For a demonstration whose accept was refused because the skill changed while it was
@@ -1140,9 +1161,14 @@ class SkillStore:
         console's ``--merge`` would have: an ``update`` snapshot if the head has not moved, else
         a ``merge`` snapshot onto the current head (``base_id`` = the head it was taught on).
 
+        An interrupted demonstration (its last iteration was a replay, not the tracked run the
+        person accepted: :attr:`Incomplete.accepted` is false) ends on a refinement (eq. 1)
+        that the robot never tracked; it is added only with ``interrupted=True``.
+
         Raises:
             StoreError: the demonstration is not one of the skill's, was committed or discarded,
-                or has no iteration (nothing was tracked: teach the context again).
+                has no iteration (nothing was tracked: teach the context again), or was
+                interrupted and ``interrupted`` is false (nothing is written).
             UnknownNameError: no such skill or demonstration.
         """
         with self._write() as conn:
@@ -1170,6 +1196,8 @@ class SkillStore:
                     f"demonstration {demonstration_id} has no iteration (nothing was tracked); "
                     "teach the context again"
                 )
+            if not pending[demonstration_id].accepted and not interrupted:
+                raise _untracked(name, pending[demonstration_id])
             tau = from_npy(last[0], what=f"tau_D of demonstration {demonstration_id}")
             info = self.skill(name)
             model = models.from_state(info.model_class, *self.state(info.head_id))
