@@ -273,3 +273,18 @@ def test_fuzzed_entries_of_an_intact_zip_load_or_raise_model_file_error(
             continue
         assert model.is_fitted or model.n_samples_ == 0
     os.unlink(path)
+
+
+def test_a_mixture_file_with_a_sample_beyond_the_magnitude_bound_is_a_model_file_error(
+    valid_files, tmp_path
+):
+    """A sample of 1.4e101 in an intact mixture file (found by the fuzz test above) is the file's
+    fault: ``ModelFileError`` naming the value and the bound, not the teaching-time check's
+    ``NonFiniteError``."""
+    with zipfile.ZipFile(io.BytesIO(valid_files[1])) as zf:
+        entries = {i.filename[:-4]: zf.read(i) for i in zf.infolist()}
+    samples = np.load(io.BytesIO(entries["samples"]))
+    samples[0, -1] = 1.4e101
+    path = write_npz(tmp_path / "big.npz", {**entries, "samples": samples})
+    with pytest.raises(ModelFileError, match=r"magnitude 1\.4e\+101, above the bound 1e\+100"):
+        ContextualMixture.load(path)

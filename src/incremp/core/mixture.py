@@ -80,6 +80,7 @@ from incremp.core.promp import (
     TrajectoryDistribution,
     ViaPoint,
 )
+from incremp.core.running import MAX_MAGNITUDE
 from incremp.core.threads import single_threaded_blas
 from incremp.errors import ModelFileError, ShapeError
 
@@ -1206,6 +1207,11 @@ class ContextualMixture:
             )
         if not np.all(np.isfinite(x)):
             raise ModelFileError("the mixture's samples hold NaN or inf")
+        if x.size and float(np.abs(x).max()) > MAX_MAGNITUDE:
+            raise ModelFileError(
+                f"the mixture's samples hold a value of magnitude {float(np.abs(x).max()):.3g},"
+                f" above the bound {MAX_MAGNITUDE:g}"
+            )
         k = int(labels.max()) + 1 if labels.size else 0
         if labels.size and (labels.min() < 0 or set(np.unique(labels).tolist()) != set(range(k))):
             raise ModelFileError(
