@@ -287,7 +287,7 @@ def test_a_context_resumes_from_its_last_tau_D_and_counts_iterations_on():
     ref = []
     log = Log(ref)
     session = TeachingSession(
-        _prior_model(p), p, Push(n=1), n_steps=p.n_steps, max_iterations=3, listener=log
+        _prior_model(p), p, Push(n=1), n_steps=p.n_steps, max_iterations=6, listener=log
     )
     ref.append(session)
     resume = ResumePoint(7, np.array([1.0, 2.0]), ramp_plan(p, 3.0), next_index=4, last=None)
@@ -300,6 +300,25 @@ def test_a_context_resumes_from_its_last_tau_D_and_counts_iterations_on():
         record.refinement.iterations[0].tau_desired.positions, ramp_plan(p, 3.0).positions
     )
     assert record.resumed and session.model.n_samples_ == 1
+
+
+@pytest.mark.parametrize("next_index", [0, 1, 2, 3, 5])
+def test_a_resumed_context_counts_its_taught_iterations_against_max_iterations(next_index):
+    """An interrupted context ends where an uninterrupted one would: resumed at iteration k
+    it has max_iterations - k replays left (none once they are used up: tau_D is tracked
+    once more and the loop ends at the limit)."""
+    from incremp.teaching.session import ResumePoint, TeachingSession
+
+    p = Particle()
+    teacher = Push(n=100)  # never satisfied: only the budget ends the loop
+    session = TeachingSession(_prior_model(p), p, teacher, n_steps=p.n_steps, max_iterations=3)
+    resume = ResumePoint(1, np.array([1.0, 2.0]), ramp_plan(p, 3.0), next_index, last=None)
+    record = session.teach([1.0, 2.0], resume=resume)
+    indices = [it.index for it in record.refinement.iterations]
+    assert indices == list(range(next_index, max(3, next_index) + 1))
+    assert record.refinement.stopped_by == "max_iterations"
+    assert teacher.count == max(0, 3 - next_index) == session.replays_left(next_index)
+    assert record.refinement.iterations[-1].replayed is None
 
 
 def test_contexts_outside_the_tasks_bounds_are_refused_with_the_bounds_named():

@@ -285,6 +285,50 @@ def _accept_one_demonstration(page, store, indices) -> None:
         assert s.iterations(demos[0].id)[0].updated
 
 
+def test_a_resumed_context_has_only_what_is_left_of_its_iteration_budget(tmp_path):
+    """max_iterations 1: stopped at iteration 1 (its one replay done), the resumed context has
+    no replay left: the page is told so, and Run after the last track ends it at the limit
+    (stored with iterations 0 and 1), as it would have without the stop."""
+    scene = FrankaScene(None, duration=1.0, first_speed=0.5, deadman_timeout=0.5)
+    manager = TeachingManager(scene, tmp_path / "fr3.db", track_speed=0.0, max_iterations=1)
+    with ServerThread(create_app(manager)) as srv:
+        srv.store = tmp_path / "fr3.db"
+        page = Page(srv)
+        target = start_of(page) + [0.06, 0.0, 0.0]
+        page.hold()
+        page.safety(deadman=True)
+        page.send({"type": "run", "context": target.tolist()})
+        status = page.until_status(waiting_for="confirm")
+        assert status["iterations_left"] == 1
+        page.send({"type": "confirm"})
+        page.until_status(waiting_for="decision", timeout=30)
+        page.send({"type": "drag", "target": (target + [0.05, 0, 0]).tolist(), "id": 1})
+        page.send({"type": "run"})
+        page.until_status(waiting_for="confirm", timeout=30)  # iteration 1's plan
+        page.send({"type": "drag", "target": None, "id": 2})
+        page.send({"type": "stop"})
+        status = page.until_status(waiting_for="resume")
+        assert status["iteration"] == 1 and status["iterations_left"] == 0
+        page.error_with("refinement iterations are used up")
+        page.send({"type": "recover"})
+        page.safety(stopped=None)
+        page.until_status(waiting_for="resume")
+        page.send({"type": "run"})  # Resume
+        page.until_status(waiting_for="confirm", timeout=30)
+        page.send({"type": "confirm"})
+        page.until_status(waiting_for="decision", timeout=30)
+        page.seen.clear()
+        page.send({"type": "run"})  # no replay left: the context ends at the limit
+        update = page.until(lambda m: m["type"] == "update", timeout=30)
+        assert update["stopped_by"] == "max_iterations"
+        assert not [m for m in page.seen if m.get("phase") == "replaying"]
+        page.close()
+        with open_store(srv.store, read_only=True) as s:
+            demo = s.demonstrations("fr3-sim")[-1]
+            assert demo.complete and [it.index for it in s.iterations(demo.id)] == [0, 1]
+    scene.close()
+
+
 @pytest.mark.parametrize("how", ["release", "disconnect"])
 def test_a_released_deadman_or_a_closed_page_stops_a_replay(console, how):
     page, target = plan_shown(console)

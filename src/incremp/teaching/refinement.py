@@ -194,18 +194,31 @@ class RefinementLoop:
         tau_desired: Trajectory,
         *,
         on_iteration: Callable[[Iteration], None] | None = None,
+        max_iterations: int | None = None,
     ) -> RefinementResult:
-        """Refine ``tau_desired`` for ``context``; returns every iteration's arrays."""
+        """Refine ``tau_desired`` for ``context``; returns every iteration's arrays.
+
+        Args:
+            context: ``(n_context,)``.
+            tau_desired: where the refinement starts.
+            on_iteration: called with every iteration as it ends.
+            max_iterations: this run's budget of replays instead of the loop's (e.g. what is
+                left of a resumed context's, see
+                :meth:`~incremp.teaching.session.TeachingSession.replays_left`).
+        """
         c = np.asarray(context, dtype=float)
         check_finite("context", c)
+        budget = self.max_iterations if max_iterations is None else int(max_iterations)
+        if budget < 0:
+            raise ValueError(f"max_iterations must be >= 0, got {max_iterations!r}")
         tau, start = self.keep_inside(tau_desired)
         iterations: list[Iteration] = []
-        for k in range(self.max_iterations + 1):
+        for k in range(budget + 1):
             first = start if k == 0 else None
             tracked = self.robot.track(tau)
             self.teacher.watch(c, tau, tracked)
             stop = "teacher" if self.teacher.satisfied(c, tracked) else None
-            if stop is None and k == self.max_iterations:
+            if stop is None and k == budget:
                 stop = "max_iterations"
             if stop is not None:  # a last tracked run, observed but not replayed
                 it = Iteration(k, tau, tracked, None, False, tau, start_projection=first)

@@ -17,7 +17,10 @@ or a :class:`~incremp.core.mixture.ContextualMixture`).
 **Copy-on-accept.** ``session.model`` is never changed in place: readers on other threads (the
 console's previews) may hold it while a context is taught, and a failed commit leaves nothing to
 take back. **Resume.** A context interrupted after some iterations (the console was stopped)
-continues from a :class:`ResumePoint`: its last recorded ``tau_D`` and iteration index.
+continues from a :class:`ResumePoint`: its last recorded ``tau_D`` and iteration index. Its
+budget of ``max_iterations`` replays counts the iterations already taught
+(:meth:`TeachingSession.replays_left`): an interrupted context ends where an uninterrupted one
+would have.
 """
 
 from __future__ import annotations
@@ -173,6 +176,21 @@ class TeachingSession:
             limit_smoothing=limit_smoothing,
         )
 
+    @property
+    def max_iterations(self) -> int:
+        """The most refinement replays per context (resumed ones included)."""
+        return self.loop.max_iterations
+
+    def replays_left(self, next_index: int) -> int:
+        """Replays a context may still have when its next iteration is ``next_index``.
+
+        The budget is per context, not per start: a context resumed at iteration ``k`` has
+        ``max_iterations - k`` left (0 once it is used up: its ``tau_D`` is then tracked once
+        more, and the loop ends with ``stopped_by == "max_iterations"`` unless the person is
+        satisfied).
+        """
+        return max(0, self.loop.max_iterations - int(next_index))
+
     def check_context(self, context: ArrayLike) -> NDArray[np.float64]:
         """``context`` as a new ``(n_context,)`` array, or a clear error (shape, finite, bounds)."""
         c = np.array(context, dtype=float)  # a copy: the record must not alias the caller's array
@@ -223,8 +241,9 @@ class TeachingSession:
                 or resting pose before a kinesthetic demonstration).
             resume: continue an interrupted context: the refinement starts from
                 ``resume.tau_desired`` (if any), iteration indices count on from
-                ``resume.next_index`` and the listener hears ``on_context_resume`` instead of
-                ``on_context_start``.
+                ``resume.next_index``, the replays already taught count against
+                ``max_iterations`` (:meth:`replays_left`) and the listener hears
+                ``on_context_resume`` instead of ``on_context_start``.
         """
         model = self.model
         c = self.check_context(context)
@@ -246,7 +265,8 @@ class TeachingSession:
             def on_iteration(it: Iteration) -> None:
                 listener.on_iteration(c, replace(it, index=it.index + offset) if offset else it)
 
-        result = self.loop.run(c, tau, on_iteration=on_iteration)
+        result = self.loop.run(c, tau, on_iteration=on_iteration,
+                               max_iterations=self.replays_left(offset))
         if offset:
             its = [replace(it, index=it.index + offset) for it in result.iterations]
             result = RefinementResult(its, result.stopped_by)

@@ -323,6 +323,7 @@ class TeachingManager:
                 "n_samples": None if model is None else float(model.n_samples_),
                 "iteration": 0 if active is None else active.n_iterations,
                 "refinements": 0 if active is None else active.n_refinements,
+                "iterations_left": self._iterations_left(active),
                 "phase": self._phase,
                 "waiting_for": self._waiting_for,
                 "context": None if active is None else rounded(active.context),
@@ -333,6 +334,13 @@ class TeachingManager:
                 "store": self.store_location,
                 **self._info,
             }
+
+    def _iterations_left(self, active: _Active | None) -> int | None:
+        """Replays the context being taught has left (its budget counts resumed iterations)."""
+        session = self.session
+        if session is None:
+            return None
+        return session.replays_left(0 if active is None else active.n_iterations)
 
     def state(self) -> dict:
         """Everything a newly connected browser needs to draw the current situation."""
@@ -570,11 +578,15 @@ class TeachingManager:
         with self._lock:
             active = self._active
             n = 0 if active is None else active.n_iterations
+            left = self._iterations_left(active)
+        budget = "" if left is None or left > 0 else (
+            f" Its {self.session.max_iterations} refinement iterations are used up: Resume "
+            "tracks its last plan once more, then Accept keeps it (Run ends it at the limit).")
         self.publish({"type": "error", "message": (
             f"the motion stopped: {what}. The context waits at iteration {n}: press Recover if "
             "the banner asks, then Resume (Run): its plan is shown again and moves only when "
             "you hold the deadman and press Move; or Cancel to end it (its iterations stay in "
-            "the store)")})
+            f"the store).{budget}")})
         while True:
             cmd = self._take("resume")
             msg = cmd.message

@@ -269,7 +269,10 @@ function render() {
       `${s.iteration} iteration(s) and its last plan kept. ` + (latched
       ? "Press Recover first (the stop is latched), then Resume. "
       : "Resume shows its plan again: nothing moves until you hold the deadman and press " +
-        "Move. ") + "End context keeps its iterations in the store, unfinished.");
+        "Move. ") + (s.iterations_left === 0
+      ? "Its refinement iterations are used up: Resume tracks its last plan once more, then " +
+        "Accept keeps it (Run ends it at the limit). " : "") +
+      "End context keeps its iterations in the store, unfinished.");
   }
   const f = panel.force;
   text("robot-force", f ? `${Math.hypot(...f).toFixed(1)} N` : "–");
