@@ -1103,3 +1103,54 @@ def test_live_state_is_one_whole_cycle_read_from_another_thread_during_a_motion(
         np.testing.assert_array_equal(s.q, rec.q[s.step])
         np.testing.assert_allclose(s.ee, world.ee(s.q), atol=1e-12)
     assert len({s.step for s in moving}) > 5
+
+
+@pytest.mark.parametrize("auto_recover", [False, True])
+@pytest.mark.parametrize("mode, errors", [("Idle", []), ("Reflex", ["cartesian_reflex"]),
+                                          ("UserStopped", []), ("Idle", ["joint_reflex"])])
+def test_resume_says_recover_first_for_every_robot_state_that_would_refuse_the_motion(
+        world, mode, errors, auto_recover):
+    """The console's Resume refuses exactly when the next motion's own check would (an error
+    or reflex state, unless auto_recover clears it first; a user stop always), names the
+    state, and puts it in the banner with its Recover button; Recover then lets it resume."""
+    pytest.importorskip("mujoco")
+    from incremp.web.franka_scene import FrankaScene
+
+    scene = FrankaScene("10.0.0.2", robot_options={"auto_recover": auto_recover})
+    try:
+        franka = scene.robot.driver.robot
+        assert scene.resume_refusal() is None  # idle, no errors
+        world.mode, world.errors = mode, list(errors)
+        refusal = scene.resume_refusal()
+        assert world.recoveries == 0  # asking changes nothing
+        try:
+            franka._ensure_ready()  # the motion's own check, before anything is sent
+            refused = False
+        except RobotFaultError:
+            refused = True
+        assert (refusal is not None) == refused
+        if not refused:
+            return
+        status = franka.status()
+        assert status.message in refusal and "then Resume" in refusal  # the state, named
+        assert mode == "UserStopped" or all(e in refusal for e in errors)
+        banner = scene.safety.state()["banner"]
+        assert banner["recover"] and banner["level"] == "error" and banner["text"] == status.message
+        assert scene.resume_refusal() == refusal  # until the person does something about it
+        assert scene.robot.command("recover") is None  # (the fake clears a user stop too)
+        assert scene.resume_refusal() is None and scene.safety.state()["banner"] is None
+    finally:
+        scene.close()
+
+
+def test_resume_says_when_the_robot_cannot_be_reached(world):
+    pytest.importorskip("mujoco")
+    from incremp.web.franka_scene import FrankaScene
+
+    scene = FrankaScene("10.0.0.2")
+    try:
+        world.refuse = True
+        refusal = scene.resume_refusal()
+        assert refusal is not None and "10.0.0.2" in refusal and "then Resume" in refusal
+    finally:
+        scene.close()

@@ -917,11 +917,32 @@ class FrankaRobot:
             "workspace, then press Recover (FrankaRobot.recover())",
         )
 
+    def recovers_by_itself(self, status: RobotStatus) -> bool:
+        """Whether the next motion first runs the automatic recovery for ``status``.
+
+        (``auto_recover``; never for a user stop, which a person must release.)
+        """
+        return self.auto_recover and status.mode != "UserStopped"
+
+    def refusal(self) -> str | None:
+        """Why a motion started now would be refused by the robot's state, or ``None``.
+
+        The same decision as the motion's own check: an error or reflex state refuses it
+        unless ``auto_recover`` will try to clear it first; no connection refuses it too.
+        """
+        try:
+            status = self.status()
+        except RobotError as exc:  # no connection
+            return str(exc)
+        if status.ready or self.recovers_by_itself(status):
+            return None
+        return status.message
+
     def _ensure_ready(self) -> None:
         status = self.status()
         if status.ready:
             return
-        if self.auto_recover and status.mode != "UserStopped":
+        if self.recovers_by_itself(status):
             self.recover()
             status = self.status()
             if status.ready:

@@ -282,6 +282,10 @@ class SimulatedFR3(_Driver):
         """Always ready (a simulation has no error states)."""
         return RobotStatus("Idle", "", True, "ready")
 
+    def refusal(self) -> str | None:
+        """Never refused for its state (a simulation has no error states)."""
+        return None
+
     def recover(self) -> None:
         """Nothing to recover."""
         return None
@@ -329,6 +333,10 @@ class RealFranka(_Driver):
     def status(self) -> RobotStatus:
         """:meth:`FrankaRobot.status`."""
         return self.robot.status()
+
+    def refusal(self) -> str | None:
+        """:meth:`FrankaRobot.refusal`."""
+        return self.robot.refusal()
 
     def recover(self) -> None:
         """:meth:`FrankaRobot.recover`."""
@@ -528,6 +536,13 @@ class ConsoleRobot:
             self.manager.publish(self._guard(self.plan_message, plan,
                                              self.manager.active_context()))
 
+    def refusal(self) -> str | None:
+        """Why the robot's state would refuse a motion now (shown in the banner), or ``None``."""
+        refusal = self.driver.refusal()
+        if refusal is not None:
+            self.safety.note("error", refusal, recover=True)
+        return refusal
+
     def check_robot(self) -> None:
         """Connect and read the robot's state: an error state or no answer goes to the banner."""
         try:
@@ -681,13 +696,19 @@ class FrankaScene(ArmScene):
         return self.robot.command(kind)
 
     def resume_refusal(self) -> str | None:
-        """Why a stopped context may not be resumed now (a latched Stop), or ``None``.
+        """Why a stopped context may not be resumed now, or ``None``.
 
-        A deadman trip is lowered by the next press; a Stop stays latched until Recover.
+        Whatever would refuse its next motion is said here, before its plan is shown: a
+        latched Stop (a deadman trip is lowered by the next press; a Stop stays latched until
+        Recover), and the robot's own state (a reflex, an error, a user stop, no connection;
+        :meth:`ConsoleRobot.refusal`), which also goes to the banner with its Recover button.
         """
         stop = self.safety.stop
         if stop.is_set and not stop.reason.startswith("deadman:"):
             return f"the stop is latched ({stop.reason}): press Recover first, then Resume"
+        refusal = self.robot.refusal()
+        if refusal is not None:
+            return f"the robot would refuse to move: {refusal}; then Resume"
         return None
 
     def close(self) -> None:

@@ -268,6 +268,7 @@ function render() {
     text("robot-resume-text", `The motion stopped; the target (${c}) waits with its ` +
       `${s.iteration} iteration(s) and its last plan kept. ` + (latched
       ? "Press Recover first (the stop is latched), then Resume. "
+      : banner && banner.recover ? "Press Recover first (the banner says why), then Resume. "
       : "Resume shows its plan again: nothing moves until you hold the deadman and press " +
         "Move. ") + (s.iterations_left === 0
       ? "Its refinement iterations are used up: Resume tracks its last plan once more, then " +
