@@ -73,6 +73,7 @@ class FakeWorld:
         self.answered = 0  # connections the robot has answered (after `hang`)
         self.moves: list[str] = []
         self.cycles = 0
+        self.log: list[tuple[int, float]] = []  # (cycle, fastest joint's speed) of every step
         self.recoveries = 0
 
     def ee(self, q):
@@ -235,6 +236,7 @@ class FakeRobot:
         self._alive = True
         self._thread = None
         self._stop = threading.Event()
+        self._stop_motion = None
 
     @property
     def state(self):
@@ -262,11 +264,13 @@ class FakeRobot:
             raise ControlException("libfranka robot: Attempted to start multiple motions!")
         self.world.moves.append(type(motion).__name__)
         if isinstance(motion, TorqueStopMotion):
+            self._stop_motion = motion  # its callbacks run while it brakes the arm
             self._stop.set()  # the running motion brakes and ends
             return
         if self.is_in_control:
             raise ControlException("libfranka robot: Attempted to start multiple motions!")
         self._stop.clear()
+        self._stop_motion = None
         self._thread = threading.Thread(target=self._guarded, args=(motion, cutoff_frequency),
                                         daemon=True)
         self._thread.start()
@@ -308,7 +312,7 @@ class FakeRobot:
             fired = [r for r in motion.reactions if r.condition.f(k * PERIOD)]
             if self._stop.is_set() or fired:
                 # TorqueStopMotion brings the arm to rest (a reaction's runs its callbacks)
-                self._brake_to_rest(fired[0].motion if fired else None)
+                self._brake_to_rest(fired[0].motion if fired else self._stop_motion)
                 return
             self._events(k)
             if k in skip:  # the client never sees this state: the robot keeps the old torque
@@ -361,6 +365,7 @@ class FakeRobot:
 
     def _step(self):
         world = self.world
+        world.log.append((world.cycles, float(np.max(np.abs(world.dq)))))  # what a cycle sees
         qdd = (world.tau_d - world.friction * world.dq) / world.inertia
         world.dq = world.dq + PERIOD * qdd
         world.q = world.q + PERIOD * world.dq
@@ -951,6 +956,75 @@ def test_a_stop_during_the_approach_brakes_the_arm_and_ends_the_motion(world):
     err = info.value
     assert err.braking_time >= world.stop_time
     assert err.braking_distance == pytest.approx(further, abs=0.02)
+
+
+def _stopped_mid_track(world, monkeypatch, *, late_read=0, late_poll=False):
+    """Track ``reach()``, Stop at movement step 200; returns the error and the trip's cycle.
+
+    ``late_read``: robot cycles that pass before the adapter's first state read after the
+    motion (a loaded client reads late; the robot's clock runs on). ``late_poll``: the
+    adapter's first wait for the motion returns only once the motion has ended (its own stop
+    motion would come after the movement's end, whose closing reaction fires first).
+    """
+    stop = StopSignal()
+    robot = make_robot(stop=stop)
+    robot.connect()
+    start = offset(robot, world)
+    cls, plain_state, plain_join = type(robot._robot), FakeRobot.state, FakeRobot.join_motion
+    delays = {"read": 0, "poll": late_poll}
+
+    def state(self):
+        if not self.is_in_control and delays["read"]:
+            world.cycles += delays["read"]
+            delays["read"] = 0
+        return plain_state.fget(self)
+
+    def join_motion(self, timeout=None):
+        if delays["poll"] and self._thread is not None:
+            delays["poll"] = False
+            self._thread.join(10.0)
+        return plain_join(self, timeout)
+
+    monkeypatch.setattr(cls, "state", property(state))
+    monkeypatch.setattr(cls, "join_motion", join_motion)
+    seen = {}
+
+    def press(k):
+        if k == start + 200:
+            seen["cycle"] = world.cycles
+            delays["read"] = late_read
+            stop("stop pressed while tracking")
+
+    world.on_cycle = press
+    with pytest.raises(MotionStopped, match="stop pressed") as info:
+        robot.track(reach())
+    world.on_cycle = None
+    return info.value, seen["cycle"]
+
+
+def test_braking_time_runs_to_the_cycle_at_rest_not_to_the_adapters_late_read(
+        world, monkeypatch):
+    """The moment of rest is timestamped in the control thread: the first braking cycle with
+    every joint slower than REST_SPEED (where franky's TorqueStopMotion ends), on the robot's
+    clock; a client that reads the robot 0.5 s later (a loaded machine) changes nothing."""
+    err, trip = _stopped_mid_track(world, monkeypatch, late_read=500)
+    braking = [(c, v) for c, v in world.log if c >= trip]
+    rest = next((c for c, v in braking if v < franka.REST_SPEED), braking[-1][0])
+    assert err.braking_time == pytest.approx((rest - trip) * PERIOD, abs=1e-9)
+    assert 0 < err.braking_time < 0.5  # (the late read's 0.5 s is not in it)
+    assert err.braking_distance > 0
+
+
+def test_a_stop_sent_after_the_movements_end_keeps_the_partial_data_of_the_trip(
+        world, monkeypatch):
+    """A loaded adapter whose own stop motion comes after the movement's end: the movement's
+    closing reaction fires on a tripped motion; the partial data still ends at the trip (it
+    did not claim the whole movement) and the braking figures are kept."""
+    err, _ = _stopped_mid_track(world, monkeypatch, late_poll=True)
+    assert world.moves[-1] == "JointImpedanceTrackingMotion"  # no stop sent: it had ended
+    assert err.step == 200
+    assert err.partial is not None and err.partial.trajectory.n_steps == err.step + 1
+    assert err.braking_time is not None and err.braking_distance is not None
 
 
 def test_a_torque_above_the_limit_during_tracking_stops_it_cycle_by_cycle(world):

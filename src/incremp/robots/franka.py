@@ -101,6 +101,9 @@ _NO_FILTER = 1000.0
 #: callback's own brake has already slowed the arm, so a short ramp ends the motion quickly
 #: (franky's default 0.2 s would keep track/replay from returning for that long).
 STOP_RAMP = 0.02
+#: The arm counts as at rest after a stop once every joint is slower than this (rad/s):
+#: franky's TorqueStopMotion ends the motion there (``MotionStopped.braking_time`` runs to it).
+REST_SPEED = 0.02
 #: A control cycle arriving this long (s) after the previous one stops the motion: nothing was
 #: checked in between. 50 ms tolerates a loaded workstation without a real-time kernel (25 ms
 #: gaps were seen on franky-sim under a load average of 10 on 2 cores) while bounding the
@@ -454,6 +457,11 @@ class _Controller:
         self.tripped: tuple[SafetyError, str] | None = None
         self.error: BaseException | None = None
         self.trip: tuple[float, float, NDArray[np.float64]] | None = None
+        #: after a trip, seen in the control thread: (robot time, q) of the first cycle at
+        #: rest, of the latest cycle, and the largest joint travel since the trip
+        self.rest: tuple[float, NDArray[np.float64]] | None = None
+        self.last_braking: tuple[float, NDArray[np.float64]] | None = None
+        self.braking_travel = 0.0
         self.push_torque = np.zeros(N_JOINTS)
         self.push_force = np.zeros(3)
         self.robot = robot
@@ -479,9 +487,34 @@ class _Controller:
             franky.Measure.REL_TIME > self.end + 0.5 * CONTROL_PERIOD, finish))
         self.motion = motion
 
+    def stopping(self, state, time_step, rel_time, abs_time, command) -> None:
+        """The cycles of the stop motion sent after a trip (control thread): note the rest."""
+        self._note_braking(state)
+
+    def _note_braking(self, state) -> None:
+        """A braking cycle after the trip: when the arm came to rest, how far it went."""
+        try:
+            if self.trip is None:
+                return
+            t, q = float(state.time.to_sec()), np.asarray(state.q, dtype=float)
+            self.last_braking = (t, q)
+            self.braking_travel = max(self.braking_travel,
+                                      float(np.max(np.abs(q - self.trip[2]))))
+            if self.rest is None and float(np.max(np.abs(np.asarray(state.dq)))) < REST_SPEED:
+                self.rest = (t, q)
+        except Exception:  # nothing may escape into the control loop
+            pass
+
     def _finished(self, state, time_step, rel_time, abs_time, command) -> None:
-        """The closing stop motion's cycles: the movement was complete (cycles may be missed)."""
-        self.buf.reached = self.n
+        """The closing stop motion's cycles: the movement was complete (cycles may be missed).
+
+        Unless it had tripped: then this reaction only fired because the adapter's own stop
+        motion came later than the movement's end (a loaded client); the arm is braking.
+        """
+        if self.tripped is None and self.error is None:
+            self.buf.reached = self.n
+        else:
+            self._note_braking(state)
 
     def stop_motion(self):
         """End a torque motion gracefully (franky's TorqueStopMotion, a short ramp)."""
@@ -524,13 +557,15 @@ class _Controller:
             self.tripped = (err, self.phase(i))
             self._brake(q)
             self._note_trip(state, q)
+            self._note_braking(state)  # (it may trip at rest)
         except Exception as err:  # never let an exception escape into the control loop
             self.error = err
             self._brake(q)
             self._note_trip(state, q)
 
     def _braking_state(self, state, i: int) -> None:
-        """While the arm is braked: only the live state is kept (for the page)."""
+        """While the arm is braked: the live state (for the page), the moment of rest."""
+        self._note_braking(state)
         try:
             self.robot._live = LiveState(
                 time.monotonic(), "stopping", i, np.asarray(state.q, dtype=float),
@@ -1289,7 +1324,9 @@ class FrankaRobot:
             if (ctrl.tripped or ctrl.error) and not stopping:
                 stopping = True
                 if robot.is_in_control:
-                    robot.move(ctrl.stop_motion(), asynchronous=True)
+                    stop = ctrl.stop_motion()
+                    stop.register_callback(ctrl.stopping)  # the moment of rest, timestamped
+                    robot.move(stop, asynchronous=True)
         return None
 
     def _torque_stop(self) -> None:
@@ -1330,24 +1367,32 @@ class FrankaRobot:
             )
 
     def _braking(self, ctrl: _Controller, stopped: MotionStopped) -> None:
-        """Attach how the arm came to rest after a trip (robot clock, measured now).
+        """Attach how the arm came to rest after a trip (robot clock, seen by the control thread).
 
-        ``stopped.braking_time``: robot-clock seconds from the cycle that tripped to now (the
-        motion has ended: franky's TorqueStopMotion ends once every joint is slower than
-        0.02 rad/s); ``stopped.braking_distance``: the largest joint travel since the trip
-        (rad); ``stopped.tripped_at``: ``time.monotonic()`` of the tripping cycle.
+        ``stopped.braking_time``: robot-clock seconds from the cycle that tripped to the first
+        braking cycle in which every joint was slower than :data:`REST_SPEED` (where franky's
+        TorqueStopMotion ends the motion), or else to the last braking cycle seen; only if no
+        braking cycle was seen, to the robot's clock read now (which includes this thread's
+        delay in reading it). ``stopped.braking_distance``: the largest joint travel since
+        the trip (rad); ``stopped.tripped_at``: ``time.monotonic()`` of the tripping cycle.
         """
         stopped.braking_time = stopped.braking_distance = stopped.tripped_at = None
         if ctrl.trip is None:
             return
         wall, robot_time, q = ctrl.trip
+        stopped.tripped_at = wall
+        at_rest = ctrl.rest or ctrl.last_braking
+        travel = ctrl.braking_travel
         try:
             state = self._robot.state
-            stopped.braking_time = float(state.time.to_sec()) - robot_time
-            stopped.braking_distance = float(np.max(np.abs(np.asarray(state.q) - q)))
-        except Exception:  # the connection may be gone: the figures stay unknown
+            travel = max(travel, float(np.max(np.abs(np.asarray(state.q) - q))))
+            if at_rest is None:
+                at_rest = (float(state.time.to_sec()), q)
+        except Exception:  # the connection may be gone: the figures seen are kept
             pass
-        stopped.tripped_at = wall
+        if at_rest is not None:
+            stopped.braking_time = at_rest[0] - robot_time
+            stopped.braking_distance = travel
 
     def _partial(self, rec: Recording | None, kind: str, m: int) -> Execution | None:
         if rec is None:
