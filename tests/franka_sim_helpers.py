@@ -271,3 +271,33 @@ def when(condition, action, deadline_s=20.0):
     return done
 
 
+
+
+def time_to_rest(err, event: float, label: str) -> float:
+    """Seconds from ``event`` (``time.monotonic()``) until the arm rested after the stop.
+
+    The wall-clock time until the control cycle that tripped (``err.tripped_at``) plus the
+    robot-clock time from that cycle to the first cycle at rest (``err.braking_time``, taken in
+    the control thread; on a real robot both clocks are the wall clock), printed; the arm must
+    have braked within 0.05 rad.
+    """
+    detected = err.tripped_at - event
+    took = detected + err.braking_time
+    print(f"{label}: replay stopped at step {err.step}; tripped {1000 * detected:.0f} ms after "
+          f"the event, at rest {1000 * err.braking_time:.0f} ms (robot clock) and "
+          f"{err.braking_distance:.4f} rad later: {1000 * took:.0f} ms in all")
+    assert err.braking_distance < 0.05
+    return took
+
+
+def first_measured(attempt, attempts: int, label: str):
+    """``attempt()`` until it measures something (not ``None``), at most ``attempts`` times.
+
+    An attempt measures nothing when the arm was stopped before the event (on a loaded machine
+    the test's own heartbeat thread can starve past the deadman's timeout: the safe outcome).
+    """
+    for _ in range(attempts):
+        result = attempt()
+        if result is not None:
+            return result  # (an attempt that measured nothing has said why)
+    raise AssertionError(f"{label}: the arm was stopped before the event on every attempt")

@@ -27,8 +27,10 @@ from franka_sim_helpers import (  # noqa: E402
     Nobody,
     Once,
     connector,
+    first_measured,
     minimum_jerk,
     simulator,
+    time_to_rest,
     wait_at_rest,
     when,
 )
@@ -90,28 +92,16 @@ def test_a_stop_during_the_approach_stops_the_arm_and_track_returns(connect):
 
 
 def _replay_stopped_by(connect, trip, label, attempts=3):
-    """:func:`_replay_once`, again when the watchdog tripped before the event (up to
-    ``attempts`` times): on a loaded machine the test's own heartbeat thread can be starved
-    for longer than the timeout, and the deadman then stops the replay early, which is the safe
-    outcome but measures nothing about the event."""
-    for _ in range(attempts - 1):
-        result = _replay_once(connect, trip, label)
-        if result is not None:
-            return result
-        print(f"{label}: the watchdog tripped before the event (a starved heartbeat); again")
-    result = _replay_once(connect, trip, label)
-    assert result is not None, "the watchdog tripped before the event on every attempt"
-    return result
+    """:func:`_replay_once` until the event stopped the replay (up to ``attempts`` times)."""
+    return first_measured(lambda: _replay_once(connect, trip, label), attempts, label)
 
 
 def _replay_once(connect, trip, label):
     """Replay a still profile with a held deadman; ``trip(deadman, beating)`` at step 300.
 
     Returns the seconds from the event (the release, or the page's last heartbeat) until the arm
-    is at rest: the wall-clock time until the control cycle that tripped, plus the robot-clock
-    time from that cycle until the motion ended (franky's TorqueStopMotion ends once every joint
-    is slower than 0.02 rad/s). On a real robot both clocks are the wall clock; here the sum
-    does not include the test's own latency in noticing that the arm rests.
+    is at rest (:func:`~franka_sim_helpers.time_to_rest`), and the error; ``None`` if the
+    watchdog stopped the replay before the event.
     """
     stop = StopSignal()
     deadman = Deadman(stop)  # default heartbeat timeout, beats every 20 ms as the page does
@@ -149,14 +139,9 @@ def _replay_once(connect, trip, label):
     err = info.value
     wait_at_rest(robot, speed=0.02)  # it is at rest (with a deadline)
     if "event" not in times:
+        print(f"{label}: the watchdog tripped before the event (a starved heartbeat); again")
         return None
-    detected = err.tripped_at - times["event"]
-    took = detected + err.braking_time
-    print(f"{label}: replay stopped at step {err.step}; tripped {1000 * detected:.0f} ms after "
-          f"the event, at rest {1000 * err.braking_time:.0f} ms (robot clock) and "
-          f"{err.braking_distance:.4f} rad later: {1000 * took:.0f} ms in all")
-    assert err.braking_distance < 0.05
-    return took, err
+    return time_to_rest(err, times["event"], label), err
 
 
 def test_a_released_deadman_stops_a_replay_within_250_ms(connect):

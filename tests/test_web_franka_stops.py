@@ -28,7 +28,14 @@ from franka_sim_helpers import require_franky_sim  # skips without franky-contro
 franky = require_franky_sim()
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
-from franka_sim_helpers import SETTLE_STIFFNESS, Once, sim_limits, simulator  # noqa: E402
+from franka_sim_helpers import (  # noqa: E402
+    SETTLE_STIFFNESS,
+    Once,
+    first_measured,
+    sim_limits,
+    simulator,
+    time_to_rest,
+)
 from incremp.errors import MotionStopped  # noqa: E402
 from incremp.web.app import create_app  # noqa: E402
 from incremp.web.franka_scene import FrankaScene  # noqa: E402
@@ -154,20 +161,10 @@ def _attempt(console, how: str):
         print(f"{how}: stopped before the event ({err}); again")
         return None
     assert EXPECTED[how] in str(err), err
-    detected = err.tripped_at - times["event"]
-    took = detected + err.braking_time
-    print(f"{how}: replay stopped at step {err.step}; tripped {1000 * detected:.0f} ms after the "
-          f"event, at rest {1000 * err.braking_time:.0f} ms (robot clock) and "
-          f"{err.braking_distance:.4f} rad later: {1000 * took:.0f} ms in all")
-    assert err.braking_distance < 0.05
-    return took
+    return time_to_rest(err, times["event"], how)
 
 
 @pytest.mark.parametrize("how", ["release", "disconnect", "stop"])
 def test_a_released_deadman_a_closed_page_or_stop_stops_a_replay_within_250_ms(console, how):
-    for _ in range(ATTEMPTS):
-        took = _attempt(console, how)
-        if took is not None:
-            break
-    assert took is not None, "the watchdog tripped before the event on every attempt"
+    took = first_measured(lambda: _attempt(console, how), ATTEMPTS, how)
     assert took <= BOUND
